@@ -1,0 +1,1 @@
+"""pnd_fly.georef"""

@@ -1,0 +1,1 @@
+"""Sub-commands of the `pnd-fly` CLI: argument parsing only, then a call into the library."""

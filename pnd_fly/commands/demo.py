@@ -1,0 +1,17 @@
+"""`pnd-fly demo` (placeholder until its issue lands)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pnd_fly.errors import PndFlyError
+
+HELP = "demo (not available yet)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    raise PndFlyError("'demo' is not implemented yet")

@@ -1,0 +1,17 @@
+"""`pnd-fly georef` (placeholder until its issue lands)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pnd_fly.errors import PndFlyError
+
+HELP = "georef (not available yet)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    raise PndFlyError("'georef' is not implemented yet")

@@ -1,0 +1,17 @@
+"""`pnd-fly report` (placeholder until its issue lands)."""
+
+from __future__ import annotations
+
+import argparse
+
+from pnd_fly.errors import PndFlyError
+
+HELP = "report (not available yet)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    raise PndFlyError("'report' is not implemented yet")

@@ -1,0 +1,121 @@
+"""The one I/O seam for the JSON files a user sees: atomic writes and strict, versioned reads.
+
+Every file kind has a `format` name and an integer `version`. Reading checks both and raises
+`InputError` naming the file; writing goes to a temporary file in the same folder and is
+renamed into place, so a crash never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from pnd_fly.errors import InputError
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write `data` to `path` atomically (temp file + fsync + rename). Returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write UTF-8 `text` to `path` atomically."""
+    return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def _finite(obj: Any) -> Any:
+    """Replace non-finite floats by None so the output is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def dumps(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON text (no NaN/Infinity)."""
+    return json.dumps(_finite(obj), indent=indent, allow_nan=False) + "\n"
+
+
+def write_json_atomic(path: str | Path, obj: Mapping[str, Any]) -> Path:
+    """Write `obj` as strict, indented JSON to `path` atomically."""
+    return write_text_atomic(path, dumps(obj))
+
+
+def read_json(path: str | Path) -> Any:
+    """Parse a JSON file; a missing file or invalid JSON is an `InputError` naming the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("file not found", path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read file ({exc.__class__.__name__}: {exc})", path) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", path) from None
+
+
+def read_versioned(
+    path: str | Path, fmt: str, versions: Iterable[int]
+) -> dict[str, Any]:
+    """Read a JSON object file of kind `fmt` and check its `format` and `version` fields."""
+    data = read_json(path)
+    check_versioned(data, fmt, versions, path)
+    return data
+
+
+def check_versioned(
+    data: Any, fmt: str, versions: Iterable[int], path: str | Path | None = None
+) -> None:
+    """Raise `InputError` unless `data` is an object with format == fmt and a known version."""
+    versions = tuple(versions)
+    if not isinstance(data, dict):
+        raise InputError(f"expected a JSON object of format '{fmt}'", path)
+    if data.get("format") != fmt:
+        raise InputError(
+            f"not a '{fmt}' file (format field is {data.get('format')!r})", path
+        )
+    if data.get("version") not in versions:
+        raise InputError(
+            f"unsupported {fmt} version {data.get('version')!r} (this pnd-fly reads {', '.join(map(str, versions))})",
+            path,
+        )
+
+
+def require_keys(
+    data: Mapping[str, Any],
+    required: Iterable[str],
+    optional: Iterable[str] = (),
+    what: str = "object",
+    path: str | Path | None = None,
+) -> None:
+    """Strict schema check: every required key present, no key outside required + optional."""
+    required = set(required)
+    allowed = required | set(optional)
+    missing = sorted(required - set(data))
+    extra = sorted(set(data) - allowed)
+    if missing:
+        raise InputError(f"{what}: missing key(s) {', '.join(missing)}", path)
+    if extra:
+        raise InputError(f"{what}: unknown key(s) {', '.join(extra)}", path)
