@@ -1,17 +1,134 @@
-"""`pnd-fly execute` (placeholder until its issue lands)."""
+"""`pnd-fly execute MISSION_DIR --udp :14540`: fly a planned sortie and write its flight log."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
-from pnd_fly.errors import PndFlyError
-
-HELP = "execute (not available yet)"
+HELP = "fly a planned sortie with MAVSDK (preflight, verified upload, captures, flight log)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("mission_dir", help="mission folder written by `pnd-fly plan`")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument(
+        "--sortie", type=int, default=None, help="sortie to fly (1-based; default 1)"
+    )
+    which.add_argument("--all", action="store_true", help="fly every sortie, one after the other")
+    parser.add_argument(
+        "--udp",
+        "--connect",
+        dest="connection",
+        default=":14540",
+        metavar="SPEC",
+        help="':14540', '0.0.0.0:14540', or a mavsdk URL (udpin://, tcpout://, serial:///dev/ttyUSB0:57600)",
+    )
+    parser.add_argument(
+        "--dry-run", action="store_true", help="preflight + verified upload + estimate; never arms"
+    )
+    parser.add_argument(
+        "--resume", metavar="LOG", default=None, help="fly only the viewpoints LOG has not captured"
+    )
+    parser.add_argument(
+        "--log", metavar="PATH", default=None, help="flight log (default MISSION_DIR/logs/...)"
+    )
+    parser.add_argument(
+        "--connect-timeout", type=float, default=20.0, metavar="S", help="wait for an autopilot (s)"
+    )
+    parser.add_argument(
+        "--max-home-offset", type=float, default=10.0, metavar="M", help="home vs launch limit (m)"
+    )
+    parser.add_argument(
+        "--battery-reserve",
+        type=float,
+        default=20.0,
+        metavar="PCT",
+        help="battery kept in reserve (%%)",
+    )
+    parser.add_argument(
+        "--endurance",
+        type=float,
+        default=20.0,
+        metavar="MIN",
+        help="flight time of a full battery (min)",
+    )
+    parser.add_argument(
+        "--capture-timeout",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="wait for a capture report (s)",
+    )
+    parser.add_argument(
+        "--no-fallback", action="store_true", help="never trigger the camera directly"
+    )
+    parser.add_argument(
+        "--link-loss-timeout",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="give up after S without link",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no live progress display")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise PndFlyError("'execute' is not implemented yet")
+    from pnd_fly.errors import InputError
+    from pnd_fly.mission.connection import mavsdk_url
+    from pnd_fly.mission.executor import ExecuteOptions, execute, sortie_indices
+    from pnd_fly.mission.preflight import PreflightLimits
+
+    url = mavsdk_url(args.connection)
+    if args.endurance <= 0 or args.capture_timeout <= 0 or args.connect_timeout <= 0:
+        raise InputError("--endurance, --capture-timeout and --connect-timeout must be > 0")
+    sorties = sortie_indices(args.mission_dir) if args.all else [args.sortie or 1]
+    options = ExecuteOptions(
+        dry_run=args.dry_run,
+        limits=PreflightLimits(
+            max_home_offset_m=args.max_home_offset,
+            battery_reserve_pct=args.battery_reserve,
+            endurance_s=args.endurance * 60.0,
+        ),
+        capture_timeout_s=args.capture_timeout,
+        fallback_trigger=not args.no_fallback,
+        link_loss_timeout_s=args.link_loss_timeout,
+        progress=not args.no_progress and sys.stdout.isatty(),
+        handle_sigint=True,
+        source="vehicle",
+    )
+    results = execute(
+        args.mission_dir,
+        url,
+        sorties,
+        options,
+        log_path=args.log,
+        resume_log=args.resume,
+        connect_timeout_s=args.connect_timeout,
+    )
+    ok = True
+    for r in results:
+        n = len(r.captured) + len(r.remaining)
+        print(f"sortie {r.sortie}: {r.status}; {len(r.captured)}/{n} viewpoints captured")
+        if r.preflight is not None:
+            for c in r.preflight.checks:
+                mark = "ok" if c.ok else ("WARN" if c.warning else "FAIL")
+                print(f"  preflight {c.name}: {mark}: {c.message}")
+        if r.status == "dry_run":
+            e = r.estimate
+            batt = e.get("battery_needed_pct")
+            print(
+                f"  dry run: {e.get('items')} items uploaded and verified; estimated flight "
+                f"{e.get('time_s', 0):.0f} s"
+                + (f", ~{batt:.0f}% battery" if batt is not None else "")
+            )
+        if r.log_path is not None:
+            print(f"  flight log: {r.log_path}")
+        if r.remaining and r.status != "dry_run":
+            ok = False
+            print(
+                f"  {len(r.remaining)} viewpoint(s) remain: pnd-fly execute {args.mission_dir} "
+                f"--resume {r.log_path}"
+            )
+        elif r.status not in ("completed", "dry_run", "nothing_to_fly"):
+            ok = False
+    return 0 if ok else 1

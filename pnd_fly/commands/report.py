@@ -1,17 +1,77 @@
-"""`pnd-fly report` (placeholder until its issue lands)."""
+"""`pnd-fly report FLIGHT_LOG [-o DIR] [--tolerance M] [--no-refly]`: the post-flight report."""
 
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
+from typing import Any
 
-from pnd_fly.errors import PndFlyError
-
-HELP = "report (not available yet)"
+HELP = "post-flight report of a flight log: errors, figures, HTML, re-fly mission"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("flight_log", metavar="FLIGHT_LOG", type=Path, help="flight log (.jsonl)")
+    parser.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: <log folder>/<log name>_report)",
+    )
+    parser.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        metavar="M",
+        help="3D position tolerance in metres (default: the planning margin / 2 from the log)",
+    )
+    parser.add_argument("--no-refly", action="store_true", help="do not write a re-fly mission")
+
+
+def _f(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
 
 def run(args: argparse.Namespace) -> int:
-    raise PndFlyError("'report' is not implemented yet")
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    from pnd_fly.errors import InputError
+    from pnd_fly.mission.report import write_report
+
+    log_path: Path = args.flight_log
+    if args.tolerance is not None and not (math.isfinite(args.tolerance) and args.tolerance > 0):
+        raise InputError(f"--tolerance must be a positive number of metres, got {args.tolerance}")
+    out = args.out if args.out is not None else log_path.parent / f"{log_path.stem}_report"
+    result = write_report(log_path, out, args.tolerance, refly=not args.no_refly)
+    s = result.summary
+    c = s["counts"]
+    console = Console()
+    state = "CUT OFF" if s["log"]["cut_off"] else "complete"
+    console.print(
+        f"[bold]{escape(str(log_path))}[/]: log {state}, end status {s['log']['end_status']}, "
+        f"{c['captured']}/{c['planned']} captured, {c['missed']} missed, "
+        f"{c['not_flown']} not flown, {c['within_tolerance']} within {s['tolerance_m']} m"
+    )
+    table = Table(show_header=True, header_style="bold")
+    for col in ("error", "n", "mean", "median", "RMS", "p95", "max"):
+        table.add_column(col, justify="left" if col == "error" else "right")
+    rows = dict(s["errors"])
+    if s.get("truth"):
+        rows.update(s["truth"])
+    for name, st in rows.items():
+        table.add_row(
+            name, str(st["n"]), *(_f(st[k]) for k in ("mean", "median", "rms", "p95", "max"))
+        )
+    console.print(table)
+    for w in s["warnings"]:
+        console.print(f"[yellow]warning:[/] {escape(w)}")
+    refly = s["refly"]
+    if refly["viewpoint_ids"]:
+        console.print(escape(f"re-fly {refly['viewpoint_ids']}: {refly['status']}"))
+    console.print(escape(f"report: {result.files['report_html']}"))
+    return 0

@@ -1,0 +1,1553 @@
+"""The mission executor: flies one planned sortie with MAVSDK (mavsdk 4.x, asyncio) and records
+achieved against planned in a flight log (mission/flightlog.py, docs/formats/flightlog.md).
+
+Sequence (`Executor.run_sortie`): preflight (position, home, home-vs-launch, battery, limits)
+-> upload with `mission_raw` -> download back and compare item by item -> (dry run stops here)
+-> arm and start, confirming the vehicle really entered MISSION mode (PX4 sometimes refuses
+right after boot and disarms: retried) -> watch until the vehicle has landed and disarmed.
+
+While flying, concurrent tasks record telemetry (>= 5 Hz, `telemetry_hz`), simulator truth
+(SIM_STATE #108), mission progress, status texts and camera captures (CAMERA_IMAGE_CAPTURED via
+mavlink_direct). A capture is matched to the viewpoint whose capture item the mission has
+reached, nearest to the capture's reported position. If the camera reports nothing within
+`capture_timeout_s` after the first photo viewpoint, the executor says so, logs
+`capture_missing` and falls back to triggering directly (MAV_CMD_IMAGE_START_CAPTURE, then
+DO_DIGICAM_CONTROL) at every viewpoint reached. Link loss is waited out (events `link_lost`,
+`link_restored` mark the gap); the vehicle's own return (battery failsafe) ends the flight with
+status "battery_rtl" and the remaining viewpoints in the end record, ready for `--resume`.
+Ctrl-C (when `handle_sigint`) asks the vehicle to hold, then offers return, continue or land.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pnd_fly.errors import InputError, PreflightError, VehicleError
+from pnd_fly.mission.connection import Link, connect
+from pnd_fly.mission.flightlog import FlightLogWriter
+from pnd_fly.mission.preflight import (
+    PreflightLimits,
+    PreflightReport,
+    VehicleStatus,
+    evaluate_preflight,
+    read_vehicle_status,
+)
+
+if TYPE_CHECKING:
+    from pnd_fly.georef import Georef
+
+log = logging.getLogger(__name__)
+
+CMD_NAV_WAYPOINT = 16
+CMD_NAV_RETURN_TO_LAUNCH = 20
+CMD_NAV_LAND = 21
+CMD_NAV_TAKEOFF = 22
+CMD_DO_DIGICAM_CONTROL = 203
+CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
+CMD_IMAGE_START_CAPTURE = 2000
+COMMAND_NAMES = {
+    16: "NAV_WAYPOINT",
+    20: "NAV_RETURN_TO_LAUNCH",
+    21: "NAV_LAND",
+    22: "NAV_TAKEOFF",
+    93: "NAV_DELAY",
+    178: "DO_CHANGE_SPEED",
+    203: "DO_DIGICAM_CONTROL",
+    1000: "DO_GIMBAL_MANAGER_PITCHYAW",
+    1001: "DO_GIMBAL_MANAGER_CONFIGURE",
+    2000: "IMAGE_START_CAPTURE",
+}
+MAV_MISSION_RESULT = {
+    0: "ACCEPTED",
+    1: "ERROR",
+    2: "UNSUPPORTED_FRAME",
+    3: "UNSUPPORTED",
+    4: "NO_SPACE",
+    5: "INVALID",
+    6: "INVALID_PARAM1",
+    7: "INVALID_PARAM2",
+    8: "INVALID_PARAM3",
+    9: "INVALID_PARAM4",
+    10: "INVALID_PARAM5_X",
+    11: "INVALID_PARAM6_Y",
+    12: "INVALID_PARAM7",
+    13: "INVALID_SEQUENCE",
+    14: "DENIED",
+    15: "OPERATION_CANCELLED",
+}
+GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
+MAV_AUTOPILOT_INVALID = 8
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+NOT_AUTOPILOT_TYPES = (6, 18, 26, 27, 30, 31)  # GCS, onboard controller, gimbal, ADSB, camera, charging
+
+
+# ----------------------------------------------------------------------------- the plan
+
+
+@dataclass(frozen=True)
+class PlanItem:
+    """One MAVLink mission item as planned: params[4:6] are lat/lon (deg) in global frames."""
+
+    seq: int
+    command: int
+    frame: int
+    params: tuple[float, float, float, float, float, float, float]
+    autocontinue: bool = True
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "seq": self.seq,
+            "command": self.command,
+            "frame": self.frame,
+            "params": list(self.params),
+            "autocontinue": self.autocontinue,
+        }
+
+    @classmethod
+    def from_any(cls, item: Any) -> PlanItem:
+        """From the mission file's item (object or dict with seq, command, frame and params
+        as a 7-list or param1..param7; QGC's `autoContinue` accepted)."""
+
+        def get(name: str, default: Any = None) -> Any:
+            if isinstance(item, dict):
+                return item.get(name, default)
+            return getattr(item, name, default)
+
+        params = get("params")
+        if params is None:
+            params = [get(f"param{i}", 0.0) for i in range(1, 8)]
+        values = tuple(math.nan if p is None else float(p) for p in params)
+        if len(values) != 7:
+            raise InputError(f"mission item {get('seq')}: expected 7 params, got {len(values)}")
+        auto = get("autocontinue", get("autoContinue", True))
+        return cls(
+            seq=int(get("seq")),
+            command=int(get("command")),
+            frame=int(get("frame")),
+            params=values,
+            autocontinue=bool(auto),
+        )
+
+    def to_mavsdk(self, current: bool = False) -> Any:
+        """The `mission_raw.MissionItem` (MISSION_ITEM_INT) for this item."""
+        from mavsdk.plugins.mission_raw import MissionItem
+
+        p = self.params
+        if self.frame in GLOBAL_FRAMES:
+            x, y = round(_finite(p[4]) * 1e7), round(_finite(p[5]) * 1e7)
+        else:
+            x, y = int(_finite(p[4])), int(_finite(p[5]))
+        return MissionItem(
+            seq=self.seq,
+            frame=self.frame,
+            command=self.command,
+            current=1 if current else 0,
+            autocontinue=1 if self.autocontinue else 0,
+            param1=p[0],
+            param2=p[1],
+            param3=p[2],
+            param4=p[3],
+            x=x,
+            y=y,
+            z=p[6],
+            mission_type=0,
+        )
+
+    @property
+    def name(self) -> str:
+        return COMMAND_NAMES.get(self.command, str(self.command))
+
+
+def _fmt_params(params: Sequence[float]) -> str:
+    return "[" + ", ".join(f"{p:.7g}" for p in params) + "]"
+
+
+def _finite(v: float) -> float:
+    return v if math.isfinite(v) else 0.0
+
+
+@dataclass(frozen=True)
+class PlannedViewpoint:
+    """A viewpoint of the flight plan as the log header records it."""
+
+    id: int
+    position_local_m: tuple[float, float, float]
+    lat_deg: float
+    lon_deg: float
+    alt_rel_m: float
+    heading_deg: float
+    gimbal_pitch_deg: float
+    capture_seq: int
+    waypoint_seq: int
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "position_local_m": [round(v, 4) for v in self.position_local_m],
+            "lat_deg": self.lat_deg,
+            "lon_deg": self.lon_deg,
+            "alt_rel_m": round(self.alt_rel_m, 4),
+            "heading_deg": round(self.heading_deg, 4),
+            "gimbal_pitch_deg": round(self.gimbal_pitch_deg, 4),
+            "capture_seq": self.capture_seq,
+            "waypoint_seq": self.waypoint_seq,
+        }
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """What the executor flies: one sortie (or the reduced sortie of a resume)."""
+
+    mission_dir: Path
+    sortie: int
+    items: tuple[PlanItem, ...]
+    viewpoints: tuple[PlannedViewpoint, ...]  # in flight order
+    time_s: float
+    max_alt_rel_m: float
+    max_distance_m: float
+    launch_local_m: tuple[float, float, float]
+    launch_lat_deg: float
+    launch_lon_deg: float
+    georef: Georef | None = None
+    margin_m: float | None = None
+    plan_file: str | None = None
+    resume_of: str | None = None  # the log a resumed flight continues
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(v.id for v in self.viewpoints)
+
+    def viewpoint(self, vid: int) -> PlannedViewpoint:
+        for v in self.viewpoints:
+            if v.id == vid:
+                return v
+        raise KeyError(vid)
+
+
+def _launch_h_ellipsoid_m(georef: Georef, launch_local_m: Sequence[float]) -> float:
+    return float(georef.wgs84_from_local(np.asarray([launch_local_m], dtype=float))[0, 2])
+
+
+def load_flight_plan(mission_dir: str | Path, sortie: int = 1) -> FlightPlan:
+    """Read mission.json (and viewpoints.json next to it) and make the plan of sortie `sortie`
+    (1-based). Raises `InputError` for a missing sortie or inconsistent files."""
+    from pnd_fly.mission.missionfile import Mission
+    from pnd_fly.planner.viewpoints import ViewpointSet
+
+    mission_dir = Path(mission_dir)
+    mission_path = mission_dir / "mission.json"
+    mission = Mission.load(mission_path)
+    sorties = list(mission.sorties)
+    chosen = [s for s in sorties if int(s.index) == int(sortie)]
+    if not chosen:
+        raise InputError(
+            f"no sortie {sortie} (the mission has {len(sorties)}: 1..{len(sorties)})", mission_path
+        )
+    s = chosen[0]
+    vp_path = mission_dir / "viewpoints.json"
+    vset = ViewpointSet.load(vp_path) if vp_path.exists() else None
+    by_id = vset.by_id() if vset is not None else {}
+    georef = getattr(mission, "georef", None) or (vset.georef if vset is not None else None)
+    items = tuple(PlanItem.from_any(it) for it in s.items)
+    by_seq = {it.seq: it for it in items}
+    if [it.seq for it in items] != list(range(len(items))):
+        raise InputError(f"sortie {sortie}: item seqs are not 0..{len(items) - 1}", mission_path)
+    capture_seq = {int(k): int(v) for k, v in dict(s.capture_seq).items()}
+    waypoint_seq = {int(k): int(v) for k, v in dict(s.waypoint_seq).items()}
+    launch_local = tuple(float(v) for v in mission.launch_local_m)
+    vps: list[PlannedViewpoint] = []
+    for vid in s.viewpoint_ids:
+        vid = int(vid)
+        if vid not in capture_seq or vid not in waypoint_seq:
+            raise InputError(
+                f"sortie {sortie}: viewpoint {vid} has no capture/waypoint seq", mission_path
+            )
+        wp = by_seq.get(waypoint_seq[vid])
+        cap = by_seq.get(capture_seq[vid])
+        if wp is None or cap is None or cap.command != CMD_IMAGE_START_CAPTURE:
+            raise InputError(
+                f"sortie {sortie}: viewpoint {vid}: bad capture/waypoint seq", mission_path
+            )
+        gimbal = next(
+            (
+                by_seq[q]
+                for q in range(wp.seq + 1, cap.seq)
+                if q in by_seq and by_seq[q].command == CMD_DO_GIMBAL_MANAGER_PITCHYAW
+            ),
+            None,
+        )
+        v = by_id.get(vid)
+        if v is not None:
+            pos = tuple(float(c) for c in v.position_local_m)
+            heading = v.heading_deg if v.heading_deg is not None else wp.params[3]
+            pitch = v.gimbal_pitch_deg
+        else:
+            pos = (math.nan, math.nan, math.nan)
+            if georef is not None:
+                h0 = _launch_h_ellipsoid_m(georef, launch_local)
+                loc = georef.local_from_wgs84(
+                    np.array([[wp.params[4], wp.params[5], h0 + wp.params[6]]])
+                )[0]
+                pos = (float(loc[0]), float(loc[1]), launch_local[2] + wp.params[6])
+            heading = wp.params[3]
+            pitch = gimbal.params[0] if gimbal is not None else math.nan
+        vps.append(
+            PlannedViewpoint(
+                id=vid,
+                position_local_m=pos,  # type: ignore[arg-type]
+                lat_deg=wp.params[4],
+                lon_deg=wp.params[5],
+                alt_rel_m=wp.params[6],
+                heading_deg=float(heading),
+                gimbal_pitch_deg=float(pitch),
+                capture_seq=capture_seq[vid],
+                waypoint_seq=waypoint_seq[vid],
+            )
+        )
+    margin = None
+    for src in (getattr(mission, "parameters", None), vset.parameters if vset else None):
+        if isinstance(src, dict) and isinstance(src.get("margin_m"), int | float):
+            margin = float(src["margin_m"])
+            break
+    if margin is None and isinstance(getattr(mission, "margin_m", None), int | float):
+        margin = float(mission.margin_m)
+    return FlightPlan(
+        mission_dir=mission_dir,
+        sortie=int(s.index),
+        items=items,
+        viewpoints=tuple(vps),
+        time_s=float(s.time_s),
+        max_alt_rel_m=float(s.max_alt_rel_m),
+        max_distance_m=float(s.max_distance_m),
+        launch_local_m=launch_local,  # type: ignore[arg-type]
+        launch_lat_deg=float(mission.launch_lat_deg),
+        launch_lon_deg=float(mission.launch_lon_deg),
+        georef=georef,
+        margin_m=margin,
+        plan_file=getattr(s, "plan_file", None),
+    )
+
+
+def sortie_indices(mission_dir: str | Path) -> list[int]:
+    """1-based indices of the sorties in MISSION_DIR/mission.json."""
+    from pnd_fly.mission.missionfile import Mission
+
+    return [int(s.index) for s in Mission.load(Path(mission_dir) / "mission.json").sorties]
+
+
+# ----------------------------------------------------------------------------- integrity
+
+
+def compare_items(planned: Sequence[PlanItem], downloaded: Sequence[Any]) -> list[str]:
+    """Differences between the planned items and the `mission_raw.MissionItem`s downloaded back
+    (float32 tolerance for params and altitude, +-1 in degE7); empty when they agree."""
+    diffs: list[str] = []
+    if len(planned) != len(downloaded):
+        diffs.append(f"vehicle holds {len(downloaded)} items, {len(planned)} were uploaded")
+    for p, d in zip(planned, downloaded, strict=False):
+        ref = p.to_mavsdk()
+        where = f"item {p.seq} ({p.name})"
+        for name in ("seq", "command", "frame", "autocontinue"):
+            if int(getattr(ref, name)) != int(getattr(d, name)):
+                diffs.append(f"{where}: {name} {getattr(d, name)} != planned {getattr(ref, name)}")
+        for name in ("x", "y"):
+            if abs(int(getattr(ref, name)) - int(getattr(d, name))) > 1:
+                diffs.append(f"{where}: {name} {getattr(d, name)} != planned {getattr(ref, name)}")
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            a, b = float(getattr(ref, name)), float(getattr(d, name))
+            if math.isnan(a) and math.isnan(b):
+                continue
+            if not (abs(a - b) <= 1e-4 + 1e-6 * abs(a)):
+                diffs.append(f"{where}: {name} {b:g} != planned {a:g}")
+    return diffs
+
+
+# ----------------------------------------------------------------------------- options/results
+
+
+Prompt = Callable[[str], Awaitable[str]]
+
+
+@dataclass(frozen=True)
+class ExecuteOptions:
+    """How to fly. Times are wall-clock seconds."""
+
+    dry_run: bool = False
+    limits: PreflightLimits = field(default_factory=PreflightLimits)
+    preflight_timeout_s: float = 30.0
+    capture_timeout_s: float = 3.0
+    fallback_trigger: bool = True
+    telemetry_hz: float = 10.0
+    truth_hz: float = 10.0
+    mode_confirm_timeout_s: float = 5.0
+    start_attempts: int = 5
+    start_retry_wait_s: float = 2.0
+    link_loss_timeout_s: float = 300.0
+    flight_timeout_s: float | None = None  # default: 3 x planned time + 120 s
+    upload_attempts: int = 2
+    progress: bool = False  # rich live display
+    handle_sigint: bool = False
+    prompt: Prompt | None = None  # Ctrl-C prompt; default: input() when stdin is a tty
+    source: str = "vehicle"  # header `source`: builtin-sim | px4 | vehicle
+    fsync: bool = True
+
+
+@dataclass(frozen=True)
+class ExecuteResult:
+    log_path: Path | None
+    sortie: int
+    status: str  # completed | dry_run | battery_rtl | vehicle_rtl | aborted | link_lost | ...
+    captured: tuple[int, ...]
+    remaining: tuple[int, ...]
+    preflight: PreflightReport | None = None
+    items: int = 0
+    flight_time_s: float | None = None
+    estimate: dict[str, Any] = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- vehicle state
+
+
+@dataclass
+class _State:
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_amsl_m: float = math.nan
+    alt_rel_m: float = math.nan
+    t_position: float = -math.inf  # monotonic time of the last position
+    heading_deg: float = math.nan
+    roll_deg: float = math.nan
+    pitch_deg: float = math.nan
+    yaw_deg: float = math.nan
+    gimbal_pitch_deg: float = math.nan
+    battery_pct: float = math.nan
+    flight_mode: str = "UNKNOWN"
+    armed: bool = False
+    in_air: bool = False
+    landed_state: str = "UNKNOWN"
+    mission_seq: int = -1
+    mission_total: int = 0
+    connected: bool = True
+    truth: tuple[float, float, float] | None = None  # lat, lon, alt_amsl
+    truth_local_m: tuple[float, float, float] | None = None
+    t_truth: float = -math.inf
+    status_texts: list[tuple[float, str]] = field(default_factory=list)
+    ever_armed: bool = False
+    ever_in_air: bool = False
+
+
+def _euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in degrees of a NED-to-body quaternion (w, x, y, z; ZYX order)."""
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
+
+
+def _num(v: Any) -> float | None:
+    """A JSON-ready float (None for NaN/inf/None)."""
+    if v is None:
+        return None
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+class _Frames:
+    """lat/lon/alt -> local frame for the log (None without a georef)."""
+
+    def __init__(self, plan: FlightPlan) -> None:
+        self.georef = plan.georef
+        self.launch = np.asarray(plan.launch_local_m, dtype=float)
+        self.h0: float | None = None
+        self.geoid_m: float | None = None
+        if self.georef is not None:
+            self.h0 = _launch_h_ellipsoid_m(self.georef, plan.launch_local_m)
+            amsl = self.georef.amsl_from_local(self.launch[None, :])
+            if amsl is not None:
+                self.geoid_m = self.h0 - float(np.asarray(amsl).reshape(-1)[0])
+
+    def from_rel(self, lat: float, lon: float, alt_rel: float) -> list[float] | None:
+        if (
+            self.georef is None
+            or self.h0 is None
+            or not (math.isfinite(lat) and math.isfinite(lon))
+        ):
+            return None
+        loc = self.georef.local_from_wgs84(np.array([[lat, lon, self.h0 + alt_rel]]))[0]
+        return [
+            round(float(loc[0]), 4),
+            round(float(loc[1]), 4),
+            round(float(self.launch[2] + alt_rel), 4),
+        ]
+
+    def from_amsl(
+        self, lat: float, lon: float, alt_amsl: float, home_amsl: float | None
+    ) -> list[float] | None:
+        if self.georef is None or not (math.isfinite(lat) and math.isfinite(lon)):
+            return None
+        if self.geoid_m is not None:
+            loc = self.georef.local_from_wgs84(np.array([[lat, lon, alt_amsl + self.geoid_m]]))[0]
+            return [round(float(c), 4) for c in loc]
+        if home_amsl is None:
+            return None
+        return self.from_rel(lat, lon, alt_amsl - home_amsl)
+
+
+# ----------------------------------------------------------------------------- executor
+
+
+class _Finished(Exception):
+    """Internal: the watch loop is done with `status`."""
+
+    def __init__(self, status: str) -> None:
+        super().__init__(status)
+        self.status = status
+
+
+async def _aclose_quietly(gen: Any) -> None:
+    with contextlib.suppress(Exception):
+        await gen.aclose()
+
+
+class Executor:
+    """One connection to a vehicle, flying sorties one after the other."""
+
+    def __init__(self, link: Link, options: ExecuteOptions | None = None) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self.link = link
+        self.options = options or ExecuteOptions()
+        system = link.system
+        self.telemetry = TelemetryAsync(system)
+        self.mission_raw = MissionRawAsync(system)
+        self.action = ActionAsync(system)
+        self.direct = MavlinkDirectAsync(system)
+
+    @classmethod
+    async def open(
+        cls, url: str, options: ExecuteOptions | None = None, timeout_s: float = 20.0
+    ) -> Executor:
+        link = await connect(url, timeout_s)
+        return cls(link, options)
+
+    def close(self) -> None:
+        for plugin in (self.telemetry, self.mission_raw, self.action, self.direct):
+            with contextlib.suppress(Exception):
+                plugin.destroy()
+        self.link.close()
+
+    async def __aenter__(self) -> Executor:
+        return self
+
+    async def __aexit__(self, *exc: Any) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ preflight + upload
+
+    async def preflight(self, plan: FlightPlan) -> tuple[VehicleStatus, PreflightReport]:
+        status = await read_vehicle_status(self.link.system, self.options.preflight_timeout_s)
+        report = evaluate_preflight(
+            time_s=plan.time_s,
+            max_alt_rel_m=plan.max_alt_rel_m,
+            max_distance_m=plan.max_distance_m,
+            launch_lat_deg=plan.launch_lat_deg,
+            launch_lon_deg=plan.launch_lon_deg,
+            status=status,
+            limits=self.options.limits,
+        )
+        return status, report
+
+    async def upload(self, plan: FlightPlan, writer: FlightLogWriter | None = None) -> None:
+        """Upload the plan's items, naming the item a vehicle rejects (VehicleError)."""
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        items = [it.to_mavsdk(current=(i == 0)) for i, it in enumerate(plan.items)]
+        for attempt in range(1, self.options.upload_attempts + 1):
+            requested: list[int] = []
+            acks: list[int] = []
+            watch = asyncio.create_task(self._watch_upload(requested, acks))
+            await asyncio.sleep(0.05)  # let the subscription start
+            try:
+                timeout = 30.0 + 0.2 * len(items)
+                await asyncio.wait_for(self.mission_raw.upload_mission(items), timeout=timeout)
+                if writer:
+                    writer.event("uploaded", f"{len(items)} items uploaded", items=len(items))
+                return
+            except (MissionRawError, TimeoutError) as exc:
+                result = getattr(getattr(exc, "result", None), "name", "TIMEOUT")
+                await asyncio.sleep(0.2)  # a NACK may still be on its way
+                nack = next((a for a in reversed(acks) if a != 0), None)
+                if nack is not None:
+                    reason = "MAV_MISSION_" + MAV_MISSION_RESULT.get(nack, str(nack))
+                    seq: int | None = requested[-1] if requested else None
+                    if seq is not None and seq < len(plan.items):
+                        item = plan.items[seq]
+                        msg = (
+                            f"vehicle rejected mission item {seq} ({item.name}, frame "
+                            f"{item.frame}, params {_fmt_params(item.params)}): {reason}"
+                        )
+                    else:
+                        msg = f"vehicle rejected the mission ({len(items)} items) before any item: {reason}"
+                    if writer:
+                        writer.event("upload_rejected", msg, seq=seq, result=reason)
+                    raise VehicleError(msg) from None
+                msg = f"mission upload failed ({result})" + (
+                    f" after the vehicle requested item {requested[-1]}"
+                    if requested
+                    else " (the vehicle requested no item)"
+                )
+                if writer:
+                    writer.event("upload_failed", msg, attempt=attempt)
+                log.warning("%s (attempt %d of %d)", msg, attempt, self.options.upload_attempts)
+                if attempt == self.options.upload_attempts:
+                    raise VehicleError(msg) from None
+            finally:
+                watch.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await watch
+
+    async def _watch_upload(self, requested: list[int], acks: list[int]) -> None:
+        gen = self.direct.subscribe_message("")
+        try:
+            async for msg in gen:
+                name = msg.message_name
+                if name in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"):
+                    fields = json.loads(msg.fields_json)
+                    if int(fields.get("mission_type", 0)) != 0:
+                        continue
+                    if name == "MISSION_ACK":
+                        acks.append(int(fields.get("type", 0)))
+                    else:
+                        requested.append(int(fields["seq"]))
+        finally:
+            await _aclose_quietly(gen)
+
+    async def verify(self, plan: FlightPlan, writer: FlightLogWriter | None = None) -> None:
+        """Download the mission back and compare item by item (VehicleError on a mismatch)."""
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        try:
+            got = await asyncio.wait_for(
+                self.mission_raw.download_mission(), timeout=30.0 + 0.2 * len(plan.items)
+            )
+        except (MissionRawError, TimeoutError) as exc:
+            raise VehicleError(f"downloading the mission back failed: {exc or 'timeout'}") from None
+        diffs = compare_items(plan.items, list(got))
+        if diffs:
+            msg = "uploaded mission differs from the plan: " + "; ".join(diffs[:5])
+            if writer:
+                writer.event("verify_failed", msg, differences=diffs[:50])
+            raise VehicleError(msg)
+        if writer:
+            writer.event("verified", f"{len(got)} items downloaded back match the plan")
+
+    # ------------------------------------------------------------------ one sortie
+
+    def _header(self, plan: FlightPlan, status: VehicleStatus | None) -> dict[str, Any]:
+        return {
+            "mission_dir": str(plan.mission_dir),
+            "sortie": plan.sortie,
+            "connection": self.link.url,
+            "launch_local_m": list(plan.launch_local_m),
+            "launch_lat_deg": plan.launch_lat_deg,
+            "launch_lon_deg": plan.launch_lon_deg,
+            "georef": plan.georef.to_json() if plan.georef is not None else None,
+            "margin_m": plan.margin_m,
+            "source": self.options.source,
+            "plan_file": plan.plan_file,
+            "resume_of": plan.resume_of,
+            "dry_run": self.options.dry_run,
+            "estimated_time_s": plan.time_s,
+            "items": len(plan.items),
+            "viewpoints": [v.to_json() for v in plan.viewpoints],
+        }
+
+    async def run_sortie(self, plan: FlightPlan, log_path: str | Path) -> ExecuteResult:
+        """Preflight, upload, verify and (unless dry run) fly `plan`, logging to `log_path`
+        (appended to when it exists). Raises PreflightError / VehicleError before the flight;
+        once airborne, problems end the flight with a status instead."""
+        opts = self.options
+        writer = FlightLogWriter(log_path, self._header(plan, None), fsync=opts.fsync)
+        try:
+            writer.event("connected", f"autopilot on {self.link.url}")
+            try:
+                vstatus, report = await self.preflight(plan)
+            except VehicleError as exc:
+                writer.event("preflight_failed", exc.message)
+                writer.write(
+                    "end", status="preflight_failed", captured=[], remaining=list(plan.ids)
+                )
+                raise
+            writer.event(
+                "preflight", "preflight checks", vehicle=vstatus.to_json(), report=report.to_json()
+            )
+            for w in report.warnings():
+                log.warning("preflight: %s", w.message)
+            if not report.ok:
+                msg = "; ".join(c.message for c in report.failures())
+                writer.event("preflight_refused", msg)
+                writer.write(
+                    "end", status="preflight_refused", captured=[], remaining=list(plan.ids)
+                )
+                raise PreflightError(f"preflight refused: {msg}")
+            try:
+                await self.upload(plan, writer)
+                await self.verify(plan, writer)
+            except VehicleError:
+                writer.write("end", status="upload_failed", captured=[], remaining=list(plan.ids))
+                raise
+            estimate = {
+                "time_s": plan.time_s,
+                "battery_needed_pct": report.battery_needed_pct,
+                "battery_after_pct": report.battery_after_pct,
+                "viewpoints": len(plan.viewpoints),
+                "items": len(plan.items),
+            }
+            if opts.dry_run:
+                writer.event(
+                    "dry_run", "dry run: mission uploaded and verified, not armed", **estimate
+                )
+                writer.write("end", status="dry_run", captured=[], remaining=list(plan.ids))
+                return ExecuteResult(
+                    writer.path,
+                    plan.sortie,
+                    "dry_run",
+                    (),
+                    plan.ids,
+                    report,
+                    len(plan.items),
+                    estimate=estimate,
+                )
+            flight = _Flight(self, plan, writer, vstatus)
+            status = await flight.run()
+            captured = tuple(v for v in plan.ids if v in flight.captured)
+            remaining = tuple(v for v in plan.ids if v not in flight.captured)
+            writer.write(
+                "end",
+                status=status,
+                captured=list(captured),
+                remaining=list(remaining),
+                flight_time_s=round(flight.flight_time_s, 3),
+            )
+            return ExecuteResult(
+                writer.path,
+                plan.sortie,
+                status,
+                captured,
+                remaining,
+                report,
+                len(plan.items),
+                flight_time_s=flight.flight_time_s,
+                estimate=estimate,
+            )
+        finally:
+            writer.close()
+
+
+@dataclass
+class _Pending:
+    vid: int
+    t_reached: float
+    triggered_direct: bool = False
+
+
+class _Flight:
+    """The watch of one flight: concurrent stream tasks plus the controller."""
+
+    def __init__(
+        self, ex: Executor, plan: FlightPlan, writer: FlightLogWriter, vstatus: VehicleStatus
+    ) -> None:
+        self.ex = ex
+        self.opts = ex.options
+        self.plan = plan
+        self.w = writer
+        self.home_amsl = vstatus.home_alt_amsl_m
+        self.s = _State()
+        self.frames = _Frames(plan)
+        self.captured: dict[int, int] = {}  # viewpoint id -> count of successful captures
+        self.pending: list[_Pending] = []  # capture items reached, capture not yet seen
+        self.reached: set[int] = set()
+        self.missing: set[int] = set()
+        self.capture_reports = 0
+        self.image_indices: set[int] = set()
+        self.fallback = False
+        self.flight_time_s = 0.0
+        self.t_armed: float | None = None
+        self.mission_started = False
+        self.interrupt = asyncio.Event()
+        self.changed = asyncio.Event()
+        self.by_capture_seq = {v.capture_seq: v for v in plan.viewpoints}
+        self.last_capture_seq = max((v.capture_seq for v in plan.viewpoints), default=-1)
+        self.final_seq = len(plan.items) - 1
+        self.link_lost_at: float | None = None
+        self.max_seq = -1  # highest mission item seen current while flying
+        self.we_commanded: str | None = None  # a mode change we asked for (hold/rtl/land)
+        self.progress: Any = None
+
+    # ------------------------------------------------------------------ streams
+
+    async def _consume(self, gen: AsyncIterator[Any], handle: Callable[[Any], None]) -> None:
+        try:
+            async for item in gen:
+                handle(item)
+        finally:
+            await _aclose_quietly(gen)
+
+    def _on_position(self, p: Any) -> None:
+        s = self.s
+        s.lat_deg, s.lon_deg = p.latitude_deg, p.longitude_deg
+        s.alt_amsl_m, s.alt_rel_m = p.absolute_altitude_m, p.relative_altitude_m
+        s.t_position = time.monotonic()
+
+    def _on_heading(self, h: Any) -> None:
+        self.s.heading_deg = h.heading_deg
+
+    def _on_euler(self, e: Any) -> None:
+        self.s.roll_deg, self.s.pitch_deg, self.s.yaw_deg = e.roll_deg, e.pitch_deg, e.yaw_deg
+
+    def _on_battery(self, b: Any) -> None:
+        self.s.battery_pct = b.remaining_percent
+
+    def _on_mode(self, m: Any) -> None:
+        name = getattr(m, "name", str(m))
+        if name != self.s.flight_mode:
+            self.w.event("mode", f"flight mode {name}", mode=name, previous=self.s.flight_mode)
+            self.s.flight_mode = name
+            self.changed.set()
+
+    def _on_armed(self, armed: bool) -> None:
+        armed = bool(armed)
+        if armed != self.s.armed:
+            self.s.armed = armed
+            self.w.event("armed" if armed else "disarmed", "armed" if armed else "disarmed")
+            if armed:
+                self.s.ever_armed = True
+                self.t_armed = time.monotonic()
+            elif self.t_armed is not None:
+                self.flight_time_s += time.monotonic() - self.t_armed
+                self.t_armed = None
+            self.changed.set()
+
+    def _on_in_air(self, in_air: bool) -> None:
+        in_air = bool(in_air)
+        if in_air != self.s.in_air:
+            self.s.in_air = in_air
+            if in_air:
+                self.s.ever_in_air = True
+                self.w.event("in_air", "took off")
+            elif self.s.ever_in_air:
+                self.w.event("landed", "landed")
+            self.changed.set()
+
+    def _on_progress(self, p: Any) -> None:
+        cur, total = int(p.current), int(p.total)
+        if cur == self.s.mission_seq and total == self.s.mission_total:
+            return
+        self.s.mission_seq, self.s.mission_total = cur, total
+        if self.s.ever_armed:
+            self.max_seq = max(self.max_seq, cur)
+        self.w.event("mission_item", f"mission item {cur}/{total}", seq=cur, total=total)
+        self._advance(cur)
+        self.changed.set()
+
+    def _on_connected(self, connected: bool) -> None:
+        connected = bool(connected)
+        if connected == self.s.connected:
+            return
+        self.s.connected = connected
+        now = time.monotonic()
+        if not connected:
+            self.link_lost_at = now
+            self.w.event("link_lost", "no heartbeat from the vehicle: waiting for the link")
+            log.warning(
+                "link to the vehicle lost; waiting (up to %.0f s)", self.opts.link_loss_timeout_s
+            )
+        else:
+            gap = now - self.link_lost_at if self.link_lost_at is not None else math.nan
+            self.link_lost_at = None
+            self.w.event(
+                "link_restored", f"link restored after {gap:.1f} s", gap_s=_num(round(gap, 3))
+            )
+            log.warning("link to the vehicle restored after %.1f s", gap)
+        self.changed.set()
+
+    def _on_status_text(self, t: Any) -> None:
+        text = str(t.text)
+        self.s.status_texts.append((time.monotonic(), text))
+        del self.s.status_texts[:-20]
+        self.w.event("status_text", text, severity=getattr(t.type, "name", str(t.type)))
+
+    def _on_direct(self, msg: Any) -> None:
+        name = msg.message_name
+        if name == "CAMERA_IMAGE_CAPTURED":
+            self._on_image_captured(json.loads(msg.fields_json))
+        elif name == "SIM_STATE":
+            self._on_sim_state(json.loads(msg.fields_json))
+        elif name == "HEARTBEAT":
+            f = json.loads(msg.fields_json)
+            # only the autopilot's heartbeat says armed (a camera's says "disarmed")
+            if int(f.get("autopilot", 0)) != MAV_AUTOPILOT_INVALID and int(f.get("type", 0)) not in NOT_AUTOPILOT_TYPES:
+                self._on_armed(bool(int(f.get("base_mode", 0)) & MAV_MODE_FLAG_SAFETY_ARMED))
+        elif name == "MISSION_ITEM_REACHED":
+            seq = int(json.loads(msg.fields_json).get("seq", -1))
+            self._advance(seq + 1)
+        elif name == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            q = json.loads(msg.fields_json).get("q")
+            if isinstance(q, list) and len(q) == 4 and all(isinstance(c, int | float) for c in q):
+                if any(abs(c) > 0 for c in q):
+                    self.s.gimbal_pitch_deg = _euler_from_quaternion(*q)[1]
+
+    def _on_sim_state(self, f: dict[str, Any]) -> None:
+        s = self.s
+        if "lat_int" in f and f.get("lat_int"):
+            lat, lon = f["lat_int"] * 1e-7, f["lon_int"] * 1e-7
+        else:
+            lat, lon = float(f.get("lat", math.nan)), float(f.get("lon", math.nan))
+            if abs(lat) > 90:  # degE7 in a float field
+                lat, lon = lat * 1e-7, lon * 1e-7
+        alt = float(f.get("alt", math.nan))
+        s.truth = (lat, lon, alt)
+        s.truth_local_m = None
+        local = self.frames.from_amsl(lat, lon, alt, self.home_amsl)
+        if local is not None:
+            s.truth_local_m = (local[0], local[1], local[2])
+        now = time.monotonic()
+        if now - s.t_truth >= 1.0 / self.opts.truth_hz:
+            s.t_truth = now
+            self.w.write(
+                "truth",
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_amsl_m=_num(alt),
+                position_local_m=local,
+            )
+
+    # ------------------------------------------------------------------ captures
+
+    def _advance(self, current: int) -> None:
+        """The mission's current item is `current`: every capture item before it was reached."""
+        now = time.monotonic()
+        for v in self.plan.viewpoints:
+            if v.id in self.reached:
+                continue
+            if v.capture_seq < current or (v.capture_seq == current and current > v.waypoint_seq):
+                self.reached.add(v.id)
+                if v.id not in self.captured:
+                    self.pending.append(_Pending(v.id, now))
+            elif self.fallback and v.waypoint_seq < current and v.id not in self.captured:
+                # in fallback mode trigger as soon as the waypoint is reached
+                self.reached.add(v.id)
+                self.pending.append(_Pending(v.id, now))
+        if self.fallback:
+            for p in self.pending:
+                if not p.triggered_direct:
+                    p.triggered_direct = True
+                    asyncio.get_running_loop().create_task(self._direct_trigger(p.vid))
+
+    def _capture_fields(self) -> dict[str, Any]:
+        s = self.s
+        return {
+            "lat_deg": _num(s.lat_deg),
+            "lon_deg": _num(s.lon_deg),
+            "alt_rel_m": _num(s.alt_rel_m),
+            "position_local_m": self.frames.from_rel(s.lat_deg, s.lon_deg, s.alt_rel_m),
+            "heading_deg": _num(s.heading_deg),
+            "roll_deg": _num(s.roll_deg),
+            "pitch_deg": _num(s.pitch_deg),
+        }
+
+    def _match(self, lat: float | None, lon: float | None) -> _Pending | None:
+        """The pending viewpoint a capture belongs to: nearest to its position (when given),
+        else the oldest."""
+        if not self.pending:
+            # a capture report may overtake the mission progress: take the viewpoint the
+            # vehicle is at
+            cur = self.s.mission_seq
+            for v in self.plan.viewpoints:
+                if (
+                    v.id not in self.captured
+                    and v.id not in self.reached
+                    and v.waypoint_seq < cur + 2
+                ):
+                    self.reached.add(v.id)
+                    return _Pending(v.id, time.monotonic())
+            return None
+        if lat is None or lon is None or len(self.pending) == 1:
+            return self.pending[0]
+        from pnd_fly.mission.preflight import distance_m
+
+        return min(
+            self.pending,
+            key=lambda p: distance_m(
+                lat, lon, self.plan.viewpoint(p.vid).lat_deg, self.plan.viewpoint(p.vid).lon_deg
+            ),
+        )
+
+    def _on_image_captured(self, f: dict[str, Any]) -> None:
+        index = int(f.get("image_index", -1))
+        if index >= 0 and index in self.image_indices:
+            return  # the same report on a second link
+        self.image_indices.add(index)
+        self.capture_reports += 1
+        success = int(f.get("capture_result", 1)) == 1
+        lat = f.get("lat", 0) * 1e-7 if f.get("lat") else None
+        lon = f.get("lon", 0) * 1e-7 if f.get("lon") else None
+        p = self._match(lat, lon)
+        fields = self._capture_fields()
+        fields["source"] = "camera_image_captured"
+        if lat is not None and lon is not None:
+            rel = f.get("relative_alt")
+            alt_rel = rel * 1e-3 if isinstance(rel, int | float) else self.s.alt_rel_m
+            fields.update(
+                lat_deg=lat,
+                lon_deg=lon,
+                alt_rel_m=_num(alt_rel),
+                position_local_m=self.frames.from_rel(lat, lon, alt_rel),
+            )
+        q = f.get("q")
+        gimbal_pitch = self.s.gimbal_pitch_deg
+        if (
+            isinstance(q, list)
+            and len(q) == 4
+            and any(abs(c) > 0 for c in q if isinstance(c, int | float))
+        ):
+            _, cam_pitch, cam_yaw = _euler_from_quaternion(*q)
+            gimbal_pitch = cam_pitch
+            fields["camera_heading_deg"] = round(cam_yaw % 360.0, 3)
+        vid = p.vid if p is not None else None
+        if not math.isfinite(gimbal_pitch) and vid is not None:
+            gimbal_pitch = self.plan.viewpoint(vid).gimbal_pitch_deg  # commanded
+        self.w.write(
+            "capture",
+            viewpoint_id=vid,
+            index=index,
+            seq=self.s.mission_seq,
+            success=success,
+            gimbal_pitch_deg=_num(gimbal_pitch),
+            truth_local_m=list(self.s.truth_local_m) if self.s.truth_local_m else None,
+            **fields,
+        )
+        if p is None:
+            log.warning("camera reported image %d that matches no viewpoint", index)
+            return
+        if p in self.pending:
+            # reports arrive in order: pending viewpoints before this one were missed
+            k = self.pending.index(p)
+            for older in self.pending[:k]:
+                if not older.triggered_direct:
+                    self._missing(older.vid, "a later viewpoint's photo arrived first")
+            del self.pending[: k + 1]
+        if success:
+            n = self.captured.get(p.vid, 0) + 1
+            self.captured[p.vid] = n
+            self.missing.discard(p.vid)
+            if self.fallback and n > 1:
+                self.fallback = False
+                self.w.event("fallback_off", "the mission's own capture items report again")
+        else:
+            self._missing(p.vid, "camera reported a failed capture")
+        self.changed.set()
+
+    def _missing(self, vid: int, why: str) -> None:
+        if vid in self.captured or vid in self.missing:
+            return
+        self.missing.add(vid)
+        self.w.event("capture_missing", f"viewpoint {vid}: no photo ({why})", viewpoint_id=vid)
+        log.warning("viewpoint %d: no photo (%s)", vid, why)
+
+    def _check_capture_timeouts(self) -> None:
+        now = time.monotonic()
+        timeout = self.opts.capture_timeout_s
+        for p in list(self.pending):
+            if now - p.t_reached < timeout or not self.s.connected:
+                continue
+            if p.triggered_direct and now - p.t_reached < 2 * timeout:
+                continue
+            self.pending.remove(p)
+            if self.capture_reports == 0 and not self.fallback and self.opts.fallback_trigger:
+                self._missing(p.vid, f"the camera reported nothing within {timeout:g} s")
+                self.fallback = True
+                msg = (
+                    "the vehicle reports no photos (PX4 needs TRIG_MODE > 0 or a MAVLink camera):"
+                    " triggering the camera directly at each viewpoint from now on"
+                )
+                self.w.event("fallback_trigger", msg, viewpoint_id=p.vid)
+                log.warning("%s", msg)
+            elif p.triggered_direct:
+                # direct trigger without a report: the photo was taken if the command was
+                # accepted; that record was written by _direct_trigger
+                continue
+            else:
+                self._missing(p.vid, f"no capture report within {timeout:g} s")
+
+    async def _direct_trigger(self, vid: int) -> None:
+        """Trigger the camera now (MAV_CMD_IMAGE_START_CAPTURE, else DO_DIGICAM_CONTROL)."""
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        before = self.capture_reports
+        fields = self._capture_fields()
+        truth = list(self.s.truth_local_m) if self.s.truth_local_m else None
+        target = await self._camera_component()
+        accepted = False
+        for cmd, params in (
+            (CMD_IMAGE_START_CAPTURE, [0, 0, 1, 0, 0, 0, 0]),
+            (CMD_DO_DIGICAM_CONTROL, [0, 0, 0, 0, 1, 0, 0]),
+        ):
+            body: dict[str, Any] = {
+                "target_system": 1,
+                "target_component": target,
+                "command": cmd,
+                "confirmation": 0,
+            }
+            body.update({f"param{i + 1}": float(v) for i, v in enumerate(params)})
+            message = MavlinkMessage(
+                message_name="COMMAND_LONG",
+                system_id=0,
+                component_id=0,
+                target_system_id=1,
+                target_component_id=target,
+                fields_json=json.dumps(body),
+            )
+            try:
+                ack = await asyncio.wait_for(self.ex.direct.send_command(message), timeout=3.0)
+                result = int(json.loads(ack.fields_json or "{}").get("result", -1))
+            except Exception as exc:
+                log.debug("direct trigger %d failed: %s", cmd, exc)
+                result = -1
+            self.w.event(
+                "direct_trigger",
+                f"viewpoint {vid}: command {cmd} result {result}",
+                viewpoint_id=vid,
+                command=cmd,
+                result=result,
+            )
+            if result == 0:
+                accepted = True
+                break
+        # wait for the camera's own report; without one, record the trigger moment
+        t_end = time.monotonic() + self.opts.capture_timeout_s
+        while time.monotonic() < t_end and self.capture_reports == before:
+            await asyncio.sleep(0.05)
+        if self.capture_reports > before or vid in self.captured:
+            return
+        for p in list(self.pending):
+            if p.vid == vid:
+                self.pending.remove(p)
+        if accepted:
+            self.w.write(
+                "capture",
+                viewpoint_id=vid,
+                index=None,
+                seq=self.s.mission_seq,
+                success=True,
+                gimbal_pitch_deg=_num(self.plan.viewpoint(vid).gimbal_pitch_deg),
+                truth_local_m=truth,
+                **{**fields, "source": "telemetry"},
+            )
+            self.captured[vid] = self.captured.get(vid, 0) + 1
+            self.changed.set()
+        else:
+            self._missing(vid, "direct trigger was not accepted")
+
+    async def _camera_component(self) -> int:
+        try:
+            ids = await asyncio.wait_for(self.ex.link.system.component_ids(), timeout=1.0)
+        except Exception:
+            return 1
+        cams = [c for c in ids if 100 <= c <= 105]
+        return cams[0] if cams else 1
+
+    # ------------------------------------------------------------------ sampler + display
+
+    async def _sampler(self) -> None:
+        period = 1.0 / self.opts.telemetry_hz
+        next_t = time.monotonic()
+        while True:
+            next_t += period
+            s = self.s
+            now = time.monotonic()
+            if now - s.t_position < 1.0 and math.isfinite(s.lat_deg):
+                self.w.write(
+                    "telemetry",
+                    lat_deg=s.lat_deg,
+                    lon_deg=s.lon_deg,
+                    alt_rel_m=_num(s.alt_rel_m),
+                    alt_amsl_m=_num(s.alt_amsl_m),
+                    position_local_m=self.frames.from_rel(s.lat_deg, s.lon_deg, s.alt_rel_m),
+                    heading_deg=_num(s.heading_deg),
+                    roll_deg=_num(s.roll_deg),
+                    pitch_deg=_num(s.pitch_deg),
+                    battery_pct=_num(s.battery_pct),
+                    flight_mode=s.flight_mode,
+                    armed=s.armed,
+                    in_air=s.in_air,
+                    mission_seq=s.mission_seq,
+                )
+            self._check_capture_timeouts()
+            if self.progress is not None:
+                self.progress.update(self)
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+
+    # ------------------------------------------------------------------ control
+
+    def _recent_text(self, seconds: float = 10.0) -> str:
+        now = time.monotonic()
+        texts = [t for ts, t in self.s.status_texts if now - ts <= seconds]
+        return texts[-1] if texts else ""
+
+    async def _wait(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until `cond()` (re-checked on every state change), at most `timeout_s`."""
+        end = time.monotonic() + timeout_s
+        while not cond():
+            left = end - time.monotonic()
+            if left <= 0:
+                return False
+            self.changed.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.changed.wait(), timeout=min(left, 0.2))
+        return True
+
+    async def _arm_and_start(self) -> None:
+        from mavsdk.plugins.action import ActionError
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        opts = self.opts
+        last = ""
+        for attempt in range(1, opts.start_attempts + 1):
+            try:
+                if not self.s.armed:
+                    await asyncio.wait_for(self.ex.action.arm(), timeout=10.0)
+                await asyncio.wait_for(self.ex.mission_raw.start_mission(), timeout=10.0)
+            except (ActionError, MissionRawError, TimeoutError) as exc:
+                last = f"{exc.__class__.__name__}: {getattr(getattr(exc, 'result', None), 'name', exc)}"
+                text = self._recent_text()
+                self.w.event(
+                    "start_refused", f"attempt {attempt}: {last} {text}".strip(), attempt=attempt
+                )
+                log.warning("start attempt %d refused: %s %s", attempt, last, text)
+                await asyncio.sleep(opts.start_retry_wait_s)
+                continue
+            ok = await self._wait(
+                lambda: self.s.flight_mode == "MISSION" and self.s.armed,
+                opts.mode_confirm_timeout_s,
+            )
+            if ok:
+                # PX4 may switch and then fall back / disarm: confirm it stays
+                await asyncio.sleep(0.3)
+                if self.s.flight_mode == "MISSION" and self.s.armed:
+                    self.mission_started = True
+                    self.w.event("mission_started", f"mission mode confirmed (attempt {attempt})")
+                    return
+            text = self._recent_text()
+            last = f"mode {self.s.flight_mode}, armed {self.s.armed}" + (
+                f": {text}" if text else ""
+            )
+            self.w.event(
+                "mission_refused",
+                f"attempt {attempt}: the vehicle did not enter MISSION mode ({last})",
+                attempt=attempt,
+            )
+            log.warning("vehicle did not enter MISSION mode (%s); retrying", last)
+            # let PX4 disarm by itself, or disarm while still on the ground
+            if self.s.armed and not self.s.in_air:
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(self.ex.action.disarm(), timeout=5.0)
+            await asyncio.sleep(opts.start_retry_wait_s)
+        raise VehicleError(
+            f"the vehicle refused to start the mission {opts.start_attempts} times ({last}); "
+            "PX4 refuses MISSION right after boot: wait a few seconds and try again"
+        )
+
+    async def _ask(self) -> str:
+        question = "vehicle holds. [r]eturn, [c]ontinue or [l]and? "
+        if self.opts.prompt is not None:
+            answer = await self.opts.prompt(question)
+        elif sys.stdin is not None and sys.stdin.isatty():
+            loop = asyncio.get_running_loop()
+            try:
+                answer = await asyncio.wait_for(loop.run_in_executor(None, input, question), 300.0)
+            except TimeoutError:
+                answer = "r"
+        else:
+            answer = "r"
+        a = (answer or "r").strip().lower()[:1]
+        return {"c": "continue", "l": "land"}.get(a, "return")
+
+    async def _on_interrupt(self) -> str | None:
+        """Ctrl-C: hold, then ask. Returns a final status or None to continue."""
+        self.interrupt.clear()
+        self.w.event("interrupted", "Ctrl-C: asking the vehicle to hold")
+        log.warning("interrupted: holding")
+        self.we_commanded = "HOLD"
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(self.ex.mission_raw.pause_mission(), timeout=5.0)
+        choice = await self._ask()
+        self.w.event("operator", f"operator chose {choice}", choice=choice)
+        if choice == "continue":
+            self.we_commanded = None
+            try:
+                await asyncio.wait_for(self.ex.mission_raw.start_mission(), timeout=10.0)
+            except Exception as exc:
+                log.warning("continuing the mission failed: %s", exc)
+            return None
+        self.we_commanded = "LAND" if choice == "land" else "RETURN_TO_LAUNCH"
+        cmd = self.ex.action.land if choice == "land" else self.ex.action.return_to_launch
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(cmd(), timeout=10.0)
+        return "aborted"
+
+    def _classify_return(self) -> str | None:
+        """The vehicle switched to return/land by itself before the end of the mission."""
+        mode = self.s.flight_mode
+        if mode not in ("RETURN_TO_LAUNCH", "LAND") or self.we_commanded == mode:
+            return None
+        if self.max_seq >= self.final_seq or self.last_capture_seq < self.max_seq:
+            return None  # the mission's own final return
+        text = " ".join(t for _, t in self.s.status_texts[-5:]).lower()
+        low = math.isfinite(self.s.battery_pct) and self.s.battery_pct < 30
+        if "batt" in text or low:
+            return "battery_rtl"
+        return "vehicle_rtl"
+
+    async def _controller(self) -> str:
+        await self._arm_and_start()
+        opts = self.opts
+        timeout = opts.flight_timeout_s or (3.0 * self.plan.time_s + 120.0)
+        t_end = time.monotonic() + timeout
+        status: str | None = None
+        returning = False
+        while True:
+            if self.interrupt.is_set():
+                status = await self._on_interrupt() or status
+            if status is None:
+                status = self._classify_return()
+                if status is not None:
+                    remaining = [v for v in self.plan.ids if v not in self.captured]
+                    msg = (
+                        f"the vehicle returns by itself ({status}); {len(remaining)} viewpoint(s) remain"
+                        + (f": {self._recent_text(30)}" if self._recent_text(30) else "")
+                    )
+                    self.w.event(status, msg, remaining=remaining)
+                    log.warning("%s", msg)
+            if self.s.ever_in_air and not self.s.armed:
+                break
+            if self.link_lost_at is not None:
+                if time.monotonic() - self.link_lost_at > opts.link_loss_timeout_s:
+                    self.w.event(
+                        "link_timeout", f"no link for {opts.link_loss_timeout_s:g} s: giving up"
+                    )
+                    return "link_lost"
+                t_end = max(t_end, time.monotonic() + 30.0)
+            elif time.monotonic() > t_end:
+                self.w.event("timeout", f"the flight did not end within {timeout:.0f} s")
+                return "timeout"
+            if (
+                status is None
+                and not returning
+                and self.s.in_air
+                and self.max_seq >= self.final_seq
+                and self.plan.items
+                and self.plan.items[-1].command not in (CMD_NAV_RETURN_TO_LAUNCH, CMD_NAV_LAND)
+                and self.s.flight_mode == "HOLD"
+            ):
+                # the mission ended without a return item: return ourselves
+                returning = True
+                self.we_commanded = "RETURN_TO_LAUNCH"
+                self.w.event("return", "mission finished: commanding return to launch")
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(self.ex.action.return_to_launch(), timeout=10.0)
+            self.changed.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.changed.wait(), timeout=0.2)
+        # landed and disarmed: let the last capture reports come in
+        await self._wait(lambda: not self.pending, opts.capture_timeout_s)
+        for p in list(self.pending):
+            self._missing(p.vid, "no capture report before the end of the flight")
+        if status is not None:
+            return status
+        remaining = [v for v in self.plan.ids if v not in self.captured]
+        reached_end = self.max_seq >= self.last_capture_seq
+        if not reached_end:
+            return "aborted"
+        return "completed" if not remaining else "completed_with_missing"
+
+    async def run(self) -> str:
+        ex, opts = self.ex, self.opts
+        tel = ex.telemetry
+        streams: list[tuple[Any, Callable[[Any], None]]] = [
+            (tel.subscribe_position(), self._on_position),
+            (tel.subscribe_heading(), self._on_heading),
+            (tel.subscribe_attitude_euler(), self._on_euler),
+            (tel.subscribe_battery(), self._on_battery),
+            (tel.subscribe_flight_mode(), self._on_mode),
+            (ex.direct.subscribe_message("HEARTBEAT"), self._on_direct),
+            (tel.subscribe_in_air(), self._on_in_air),
+            (tel.subscribe_status_text(), self._on_status_text),
+            (ex.mission_raw.subscribe_mission_progress(), self._on_progress),
+            (ex.link.system.is_connected_state(), self._on_connected),
+            (ex.direct.subscribe_message("CAMERA_IMAGE_CAPTURED"), self._on_direct),
+            (ex.direct.subscribe_message("SIM_STATE"), self._on_direct),
+            (ex.direct.subscribe_message("MISSION_ITEM_REACHED"), self._on_direct),
+            (ex.direct.subscribe_message("GIMBAL_DEVICE_ATTITUDE_STATUS"), self._on_direct),
+        ]
+        loop = asyncio.get_running_loop()
+        sigint = False
+        if opts.handle_sigint:
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(signal.SIGINT, self.interrupt.set)
+                sigint = True
+        if opts.progress:
+            self.progress = _ProgressDisplay(self.plan)
+        tasks = [asyncio.create_task(self._consume(g, h)) for g, h in streams]
+        tasks.append(asyncio.create_task(self._sampler()))
+        try:
+            if self.progress is not None:
+                self.progress.start()
+            await asyncio.sleep(0.3)  # first samples of every stream
+            return await self._controller()
+        finally:
+            if self.t_armed is not None:
+                self.flight_time_s += time.monotonic() - self.t_armed
+            if self.progress is not None:
+                self.progress.stop()
+            if sigint:
+                loop.remove_signal_handler(signal.SIGINT)
+            for t in tasks:
+                t.cancel()
+            for t in tasks:
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await t
+
+
+class _ProgressDisplay:
+    """rich live line: viewpoint i/N, photos, battery, mode, link, ETA."""
+
+    def __init__(self, plan: FlightPlan) -> None:
+        from rich.console import Console
+        from rich.live import Live
+
+        self.plan = plan
+        self.console = Console(stderr=False)
+        self.live = Live(console=self.console, refresh_per_second=4, transient=False)
+        self.t0 = time.monotonic()
+        self.last = 0.0
+
+    def start(self) -> None:
+        self.live.start()
+
+    def stop(self) -> None:
+        with contextlib.suppress(Exception):
+            self.live.stop()
+
+    def update(self, flight: _Flight) -> None:
+        now = time.monotonic()
+        if now - self.last < 0.25:
+            return
+        self.last = now
+        from rich.text import Text
+
+        n = len(self.plan.viewpoints)
+        done = len(flight.reached)
+        photos = sum(1 for v in self.plan.ids if v in flight.captured)
+        elapsed = now - self.t0
+        eta = (elapsed / done * (n - done)) if done else math.nan
+        s = flight.s
+        line = (
+            f"sortie {self.plan.sortie}  viewpoint {done}/{n}  photos {photos}  "
+            f"battery {s.battery_pct:.0f}%  mode {s.flight_mode}  "
+            f"link {'ok' if s.connected else 'LOST'}  "
+            f"ETA {'--' if not math.isfinite(eta) else f'{eta:.0f} s'}"
+            + ("  [fallback trigger]" if flight.fallback else "")
+        )
+        self.live.update(Text(line))
+
+
+# ----------------------------------------------------------------------------- entry points
+
+
+def default_log_path(mission_dir: str | Path, sortie: int, dry_run: bool = False) -> Path:
+    """MISSION_DIR/logs/sortie_NN_<UTC time>[_dryrun].jsonl"""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    suffix = "_dryrun" if dry_run else ""
+    return Path(mission_dir) / "logs" / f"sortie_{sortie:02d}_{stamp}{suffix}.jsonl"
+
+
+async def execute_async(
+    mission_dir: str | Path,
+    url: str,
+    sorties: Sequence[int] = (1,),
+    options: ExecuteOptions | None = None,
+    log_path: str | Path | None = None,
+    resume_log: str | Path | None = None,
+    connect_timeout_s: float = 20.0,
+) -> list[ExecuteResult]:
+    """Connect to `url` and fly `sorties` of the mission in `mission_dir` one after the other
+    (each logged to `log_path`, appended, or to its default log). With `resume_log`, fly only
+    the viewpoints of that log's sortie that were not captured, appending to that log."""
+    from pnd_fly.mission.resume import resume_plan
+
+    options = options or ExecuteOptions()
+    plans: list[tuple[FlightPlan, Path]] = []
+    if resume_log is not None:
+        plan = resume_plan(mission_dir, resume_log)
+        plans.append((plan, Path(log_path) if log_path else Path(resume_log)))
+    else:
+        for k in sorties:
+            plan = load_flight_plan(mission_dir, k)
+            plans.append(
+                (
+                    plan,
+                    Path(log_path)
+                    if log_path
+                    else default_log_path(mission_dir, k, options.dry_run),
+                )
+            )
+    results: list[ExecuteResult] = []
+    ex = await Executor.open(url, options, connect_timeout_s)
+    try:
+        for plan, path in plans:
+            if not plan.viewpoints:
+                log.warning("sortie %d: nothing left to fly", plan.sortie)
+                results.append(ExecuteResult(None, plan.sortie, "nothing_to_fly", (), ()))
+                continue
+            results.append(await ex.run_sortie(plan, path))
+            if results[-1].status not in ("completed", "dry_run"):
+                break
+    finally:
+        ex.close()
+    return results
+
+
+def execute(
+    mission_dir: str | Path,
+    url: str,
+    sorties: Sequence[int] = (1,),
+    options: ExecuteOptions | None = None,
+    log_path: str | Path | None = None,
+    resume_log: str | Path | None = None,
+    connect_timeout_s: float = 20.0,
+) -> list[ExecuteResult]:
+    """Synchronous wrapper of `execute_async` (runs its own event loop)."""
+    return asyncio.run(
+        execute_async(mission_dir, url, sorties, options, log_path, resume_log, connect_timeout_s)
+    )
+
+
+def with_options(options: ExecuteOptions, **changes: Any) -> ExecuteOptions:
+    return replace(options, **changes)

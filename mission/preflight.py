@@ -1,0 +1,313 @@
+"""Preflight checks: is this vehicle, here and now, able to fly this sortie?
+
+`evaluate_preflight` is pure (it takes what the vehicle reported and the sortie's figures);
+`read_vehicle_status` collects those reports from a connected vehicle with timeouts. The
+checks:
+
+- home vs planned launch: the vehicle's home must lie within `max_home_offset_m` (horizontal)
+  of the mission's launch point, or every relative altitude and position would be off;
+- battery: the sortie's estimated flight time must fit in the battery that is left, keeping
+  `battery_reserve_pct` in reserve. The endurance of a full battery is `endurance_s`, or the
+  vehicle's own time-remaining estimate when it reports one;
+- altitude and distance limits the vehicle reports through its parameters (PX4: GF_MAX_VER_DIST,
+  GF_MAX_HOR_DIST, LNDMC_ALT_MAX; 0 or negative = no limit) against the sortie's maximum
+  altitude above launch and maximum distance from launch;
+- a warning (not a refusal) when the vehicle's return altitude (RTL_RETURN_ALT) is below the
+  sortie's highest point: a failsafe return could then fly at the height of the structure.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from pnd_fly.errors import PreflightError, VehicleError
+
+if TYPE_CHECKING:
+    from mavsdk.asyncio import System
+
+log = logging.getLogger(__name__)
+
+EARTH_RADIUS_M = 6371008.8
+# PX4 parameter -> (meaning, "off" when value <= this)
+LIMIT_PARAMS = {
+    "GF_MAX_VER_DIST": "max_alt_rel_m",
+    "GF_MAX_HOR_DIST": "max_distance_m",
+    "LNDMC_ALT_MAX": "max_alt_rel_m",
+}
+INFO_PARAMS = ("RTL_RETURN_ALT",)
+
+
+def distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Great-circle (haversine) distance in metres between two WGS84 points (degrees)."""
+    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    dp = p2 - p1
+    dl = math.radians(lon2_deg - lon1_deg)
+    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))
+
+
+@dataclass(frozen=True)
+class PreflightLimits:
+    """Thresholds of the checks (user-settable)."""
+
+    max_home_offset_m: float = 10.0
+    battery_reserve_pct: float = 20.0
+    endurance_s: float = 1200.0  # flight time of a full battery, used unless the vehicle says
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """What the vehicle reported before the flight. Limits are None when not reported/off."""
+
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_amsl_m: float
+    battery_pct: float | None = None  # 0..100
+    battery_time_remaining_s: float | None = None
+    max_alt_rel_m: float | None = None
+    max_distance_m: float | None = None
+    rtl_return_alt_m: float | None = None
+    params: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "home_lat_deg": self.home_lat_deg,
+            "home_lon_deg": self.home_lon_deg,
+            "home_alt_amsl_m": self.home_alt_amsl_m,
+            "battery_pct": self.battery_pct,
+            "battery_time_remaining_s": self.battery_time_remaining_s,
+            "max_alt_rel_m": self.max_alt_rel_m,
+            "max_distance_m": self.max_distance_m,
+            "rtl_return_alt_m": self.rtl_return_alt_m,
+            "params": dict(self.params),
+        }
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    ok: bool
+    message: str
+    warning: bool = False  # a failed warning does not refuse the flight
+
+
+@dataclass(frozen=True)
+class PreflightReport:
+    checks: tuple[Check, ...]
+    home_offset_m: float
+    battery_needed_pct: float | None  # without reserve
+    battery_after_pct: float | None  # estimated at landing
+
+    @property
+    def ok(self) -> bool:
+        return all(c.ok or c.warning for c in self.checks)
+
+    def failures(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok and not c.warning]
+
+    def warnings(self) -> list[Check]:
+        return [c for c in self.checks if not c.ok and c.warning]
+
+    def raise_if_refused(self) -> None:
+        bad = self.failures()
+        if bad:
+            raise PreflightError("preflight refused: " + "; ".join(c.message for c in bad))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "home_offset_m": round(self.home_offset_m, 3),
+            "battery_needed_pct": self.battery_needed_pct,
+            "battery_after_pct": self.battery_after_pct,
+            "checks": [
+                {"name": c.name, "ok": c.ok, "warning": c.warning, "message": c.message}
+                for c in self.checks
+            ],
+        }
+
+
+def battery_needed_pct(
+    time_s: float, status: VehicleStatus, limits: PreflightLimits
+) -> float | None:
+    """Battery percentage the sortie's `time_s` will use, or None without a battery report."""
+    if status.battery_pct is None or not math.isfinite(status.battery_pct):
+        return None
+    t_rem = status.battery_time_remaining_s
+    if t_rem is not None and math.isfinite(t_rem) and t_rem > 0 and status.battery_pct > 0:
+        return time_s / t_rem * status.battery_pct
+    return time_s / limits.endurance_s * 100.0
+
+
+def evaluate_preflight(
+    *,
+    time_s: float,
+    max_alt_rel_m: float,
+    max_distance_m: float,
+    launch_lat_deg: float,
+    launch_lon_deg: float,
+    status: VehicleStatus,
+    limits: PreflightLimits,
+) -> PreflightReport:
+    """All checks for one sortie (figures from the mission file) against `status`."""
+    checks: list[Check] = []
+    offset = distance_m(status.home_lat_deg, status.home_lon_deg, launch_lat_deg, launch_lon_deg)
+    checks.append(
+        Check(
+            "home",
+            offset <= limits.max_home_offset_m,
+            f"vehicle home is {offset:.1f} m from the planned launch point"
+            f" (limit {limits.max_home_offset_m:g} m)",
+        )
+    )
+    needed = battery_needed_pct(time_s, status, limits)
+    after: float | None = None
+    if needed is None:
+        checks.append(Check("battery", True, "vehicle reports no battery level", warning=True))
+    else:
+        assert status.battery_pct is not None
+        after = status.battery_pct - needed
+        checks.append(
+            Check(
+                "battery",
+                after >= limits.battery_reserve_pct,
+                f"sortie needs ~{needed:.0f}% battery ({time_s:.0f} s), vehicle has"
+                f" {status.battery_pct:.0f}%, reserve {limits.battery_reserve_pct:g}%",
+            )
+        )
+    if status.max_alt_rel_m is not None:
+        checks.append(
+            Check(
+                "altitude",
+                max_alt_rel_m <= status.max_alt_rel_m,
+                f"sortie climbs to {max_alt_rel_m:.1f} m above launch, vehicle limit"
+                f" {status.max_alt_rel_m:g} m",
+            )
+        )
+    if status.max_distance_m is not None:
+        checks.append(
+            Check(
+                "distance",
+                max_distance_m <= status.max_distance_m,
+                f"sortie reaches {max_distance_m:.1f} m from launch, vehicle limit"
+                f" {status.max_distance_m:g} m",
+            )
+        )
+    if status.rtl_return_alt_m is not None:
+        checks.append(
+            Check(
+                "return_altitude",
+                status.rtl_return_alt_m >= max_alt_rel_m,
+                f"vehicle return altitude {status.rtl_return_alt_m:g} m is below the sortie's"
+                f" highest point {max_alt_rel_m:.1f} m: a failsafe return may cross the structure",
+                warning=True,
+            )
+        )
+    return PreflightReport(
+        tuple(checks),
+        home_offset_m=offset,
+        battery_needed_pct=None if needed is None else round(needed, 2),
+        battery_after_pct=None if after is None else round(after, 2),
+    )
+
+
+async def _first(gen: Any, timeout_s: float) -> Any:
+    """First item of a mavsdk stream within `timeout_s`; the stream is closed afterwards."""
+
+    async def first() -> Any:
+        try:
+            async for item in gen:
+                return item
+        finally:
+            await gen.aclose()
+        return None
+
+    return await asyncio.wait_for(first(), timeout=timeout_s)
+
+
+async def wait_position_and_home(system: System, timeout_s: float) -> None:
+    """Wait until the vehicle reports a global position and a home position."""
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    telemetry = TelemetryAsync(system)
+    gen = telemetry.subscribe_health()
+
+    async def wait() -> None:
+        try:
+            async for health in gen:
+                if health.is_global_position_ok and health.is_home_position_ok:
+                    return
+        finally:
+            await gen.aclose()
+
+    try:
+        await asyncio.wait_for(wait(), timeout=timeout_s)
+    except TimeoutError:
+        raise VehicleError(
+            f"vehicle reported no global position and home within {timeout_s:g} s"
+        ) from None
+
+
+async def _param(system: System, name: str, timeout_s: float) -> float | None:
+    from mavsdk.asyncio.plugins.param import ParamAsync
+
+    param = ParamAsync(system)
+    for getter in (param.get_param_float, param.get_param_int):
+        try:
+            return float(await asyncio.wait_for(getter(name), timeout=timeout_s))
+        except TimeoutError:
+            return None
+        except Exception as exc:  # ParamError: WRONG_TYPE -> try int; others -> not reported
+            if "WRONG_TYPE" not in str(exc):
+                log.debug("param %s: %s", name, exc)
+                return None
+    return None
+
+
+async def read_vehicle_status(
+    system: System, timeout_s: float = 20.0, param_timeout_s: float = 1.5
+) -> VehicleStatus:
+    """Wait for position and home (VehicleError after `timeout_s`), then read home, battery
+    and the limit parameters (each limit None when the vehicle does not report it)."""
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    await wait_position_and_home(system, timeout_s)
+    telemetry = TelemetryAsync(system)
+    try:
+        home = await _first(telemetry.subscribe_home(), timeout_s)
+    except TimeoutError:
+        raise VehicleError(f"vehicle sent no home position within {timeout_s:g} s") from None
+    battery_pct: float | None = None
+    t_rem: float | None = None
+    try:
+        battery = await _first(telemetry.subscribe_battery(), min(timeout_s, 5.0))
+        if math.isfinite(battery.remaining_percent):
+            battery_pct = float(battery.remaining_percent)
+        if math.isfinite(battery.time_remaining_s) and battery.time_remaining_s > 0:
+            t_rem = float(battery.time_remaining_s)
+    except TimeoutError:
+        log.warning("vehicle reports no battery status")
+    names = [*LIMIT_PARAMS, *INFO_PARAMS]
+    values = await asyncio.gather(*(_param(system, n, param_timeout_s) for n in names))
+    params = {n: v for n, v in zip(names, values, strict=True) if v is not None}
+    limit: dict[str, float | None] = {"max_alt_rel_m": None, "max_distance_m": None}
+    for name, key in LIMIT_PARAMS.items():
+        v = params.get(name)
+        if v is not None and v > 0:
+            cur = limit[key]
+            limit[key] = v if cur is None else min(cur, v)
+    rtl = params.get("RTL_RETURN_ALT")
+    return VehicleStatus(
+        home_lat_deg=float(home.latitude_deg),
+        home_lon_deg=float(home.longitude_deg),
+        home_alt_amsl_m=float(home.absolute_altitude_m),
+        battery_pct=battery_pct,
+        battery_time_remaining_s=t_rem,
+        max_alt_rel_m=limit["max_alt_rel_m"],
+        max_distance_m=limit["max_distance_m"],
+        rtl_return_alt_m=rtl,
+        params=params,
+    )

@@ -1,0 +1,144 @@
+"""Re-fly mission: the viewpoints a flight missed or captured out of tolerance, as a new mission
+folder in the planner's formats, ready for `pnd-fly execute`.
+
+The folder holds a reduced viewpoints.json (the original viewpoints, same ids, same camera and
+georef, from the mission folder the log header names), a copy of mesh.ply, and the
+collision-checked mission (mission.json + sortie_NN.plan ...) built by the path builder,
+`pnd_fly.mission.build.build_mission`, with the original mission's parameters and launch point.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from pnd_fly.errors import PndFlyError
+from pnd_fly.jsonfile import write_bytes_atomic
+from pnd_fly.planner.path import PathParams
+from pnd_fly.planner.viewpoints import ViewpointSet
+
+if TYPE_CHECKING:
+    from pnd_fly.mission.report import FlightReport
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ReflyOutcome:
+    """What `write_refly_mission` did: `status` is one sentence for the report; `out_dir` is
+    the folder when anything was written to it (viewpoints.json, mesh.ply), `mission_dir` the
+    same folder only when the mission files were built too (ready for `pnd-fly execute`)."""
+
+    status: str
+    viewpoint_ids: tuple[int, ...]
+    mission_dir: Path | None = None
+    sorties: int = 0
+    out_dir: Path | None = None
+
+
+def clear_previous(out_dir: Path) -> bool:
+    """Remove a re-fly folder an earlier report wrote (recognised by its viewpoints.json
+    carrying `refly_of` in the summary), so no stale sortie files survive. True if removed."""
+    vp = out_dir / "viewpoints.json"
+    if not vp.is_file():
+        return False
+    try:
+        data = json.loads(vp.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    if not (isinstance(data, dict) and "refly_of" in (data.get("summary") or {})):
+        return False
+    shutil.rmtree(out_dir)
+    return True
+
+
+def reduced_viewpoints(vps: ViewpointSet, ids: tuple[int, ...] | list[int]) -> ViewpointSet:
+    """`vps` restricted to `ids` (kept in the original order, ids unchanged)."""
+    keep = set(int(i) for i in ids)
+    chosen = tuple(v for v in vps.viewpoints if v.id in keep)
+    summary = {
+        **vps.summary,
+        "refly_of": str(vps.path) if vps.path else None,
+        "viewpoints": len(chosen),
+    }
+    return replace(vps, viewpoints=chosen, summary=summary)
+
+
+def mission_parameters(mission_dir: Path) -> tuple[PathParams, str]:
+    """The original mission's path parameters (mission.json `parameters`, PathParams JSON), or
+    the documented PathParams defaults when the folder has no mission.json; plus a note."""
+    from pnd_fly.mission.missionfile import Mission
+
+    path = mission_dir / "mission.json"
+    if not path.is_file():
+        return PathParams(), f"default path parameters ({path} not found)"
+    mission = Mission.load(path)
+    return PathParams.from_json(dict(mission.parameters), path), f"parameters of {path}"
+
+
+def write_refly_mission(report: FlightReport, out_dir: Path) -> ReflyOutcome:
+    """Write the re-fly mission for `report.refly_ids` into `out_dir` (see module docstring).
+
+    Problems that only stop the re-fly (mission folder gone, a viewpoint the path builder cannot
+    reach) are returned as the outcome's status, never raised: the report itself stays valid.
+    """
+    ids = report.refly_ids
+    if not ids:
+        return ReflyOutcome("nothing to re-fly", ids)
+    if report.mission_dir is None:
+        return ReflyOutcome(
+            f"not written: mission folder {report.header.get('mission_dir')!r} not found", ids
+        )
+    vp_path = report.mission_dir / "viewpoints.json"
+    if not vp_path.is_file():
+        return ReflyOutcome(f"not written: {vp_path} not found", ids)
+    try:
+        vps = ViewpointSet.load(vp_path)
+    except PndFlyError as exc:
+        return ReflyOutcome(f"not written: {exc}", ids)
+    known = {v.id for v in vps.viewpoints}
+    unknown = [i for i in ids if i not in known]
+    if unknown:
+        return ReflyOutcome(f"not written: viewpoints {unknown} are not in {vp_path}", ids)
+    mesh_src = vps.mesh_file if vps.mesh_file.is_file() else report.mission_dir / "mesh.ply"
+    if not mesh_src.is_file():
+        return ReflyOutcome(
+            f"not written: mesh {mesh_src} not found (needed for the collision check)", ids
+        )
+
+    clear_previous(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mesh_dst = write_bytes_atomic(out_dir / "mesh.ply", mesh_src.read_bytes())
+    sub = replace(reduced_viewpoints(vps, ids), mesh_file=mesh_dst)
+    sub.save(out_dir / "viewpoints.json")
+
+    import trimesh
+
+    from pnd_fly.mission.build import build_mission
+
+    try:
+        mesh = trimesh.load(mesh_dst, force="mesh")
+        params, params_note = mission_parameters(report.mission_dir)
+        launch = report.header.get("launch_local_m")
+        launch_m = None
+        if isinstance(launch, list) and len(launch) == 3:
+            launch_m = np.array([float(v) for v in launch])
+        mission = build_mission(sub, mesh, out_dir, params, launch_local_m=launch_m)
+    except PndFlyError as exc:
+        log.warning("re-fly mission not built: %s", exc)
+        return ReflyOutcome(f"viewpoints written, mission not built: {exc}", ids, out_dir=out_dir)
+    sorties = len(mission.sorties)
+    log.info("re-fly mission for %d viewpoints in %s (%d sorties)", len(ids), out_dir, sorties)
+    return ReflyOutcome(
+        f"written: {len(ids)} viewpoint(s) in {sorties} sortie(s), {params_note}",
+        ids,
+        out_dir,
+        sorties,
+        out_dir,
+    )

@@ -1,0 +1,142 @@
+"""Resume: which viewpoints of a sortie remain after a flight log, and the reduced sortie that
+flies only those.
+
+The reduced sortie keeps the planned path's geometry, because only the planned legs were
+checked against the structure: take off, fly the planned path as transit (no photos, no hold)
+up to the first remaining viewpoint, then the planned path with photo items only at remaining
+viewpoints, and return after the last remaining one. Viewpoint ids stay the same; the seqs of
+their items change (the new header records them).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from pnd_fly.errors import InputError
+from pnd_fly.mission.executor import (
+    CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+    CMD_IMAGE_START_CAPTURE,
+    CMD_NAV_RETURN_TO_LAUNCH,
+    CMD_NAV_WAYPOINT,
+    GLOBAL_FRAMES,
+    FlightPlan,
+    PlanItem,
+    load_flight_plan,
+)
+from pnd_fly.mission.flightlog import FlightLog, read_flight_log
+from pnd_fly.mission.preflight import distance_m
+
+
+def log_sortie(flight: FlightLog) -> int:
+    """The sortie of the log's last session."""
+    sortie = flight.headers[-1].get("sortie")
+    if not isinstance(sortie, int) or isinstance(sortie, bool):
+        raise InputError("flight log header has no sortie number", flight.path)
+    return sortie
+
+
+def captured_ids(flight: FlightLog, sortie: int | None = None) -> set[int]:
+    """Viewpoints with a successful capture in any session (of `sortie`, when given)."""
+    out: set[int] = set()
+    current: int | None = None
+    for r in flight.records:
+        if r["type"] == "header":
+            current = r.get("sortie")
+            continue
+        if r["type"] != "capture" or r.get("viewpoint_id") is None or r.get("success") is False:
+            continue
+        if sortie is None or current == sortie:
+            out.add(int(r["viewpoint_id"]))
+    return out
+
+
+def remaining_ids(plan: FlightPlan, flight: FlightLog) -> list[int]:
+    """The plan's viewpoints (in flight order) that the log has no successful capture of."""
+    done = captured_ids(flight, plan.sortie)
+    return [v for v in plan.ids if v not in done]
+
+
+def _path_length_m(items: list[PlanItem]) -> float:
+    pts = [
+        (it.params[4], it.params[5], it.params[6])
+        for it in items
+        if it.command == CMD_NAV_WAYPOINT and it.frame in GLOBAL_FRAMES
+    ]
+    length = 0.0
+    for a, b in itertools.pairwise(pts):
+        length += math.hypot(distance_m(a[0], a[1], b[0], b[1]), b[2] - a[2])
+    return length
+
+
+def reduced_plan(plan: FlightPlan, keep_ids: list[int] | set[int]) -> FlightPlan:
+    """The plan restricted to the viewpoints `keep_ids` (see module doc). A plan without any
+    viewpoint left has no items."""
+    keep = set(keep_ids)
+    vps = [v for v in plan.viewpoints if v.id in keep]
+    if not vps:
+        return replace(plan, items=(), viewpoints=(), time_s=0.0)
+    by_wp = {v.waypoint_seq: v for v in plan.viewpoints}
+    by_cap = {v.capture_seq: v for v in plan.viewpoints}
+    first_wp = vps[0].waypoint_seq
+    last_cap = vps[-1].capture_seq
+    out: list[PlanItem] = []
+    new_wp: dict[int, int] = {}
+    new_cap: dict[int, int] = {}
+    for it in plan.items:
+        if it.seq == 0:
+            out.append(it)  # takeoff
+            continue
+        if it.seq > last_cap or it.command == CMD_NAV_RETURN_TO_LAUNCH:
+            continue
+        transit = it.seq < first_wp
+        owner = by_cap.get(it.seq) if it.command == CMD_IMAGE_START_CAPTURE else None
+        if it.command == CMD_IMAGE_START_CAPTURE and (
+            transit or owner is None or owner.id not in keep
+        ):
+            continue
+        if it.command == CMD_DO_GIMBAL_MANAGER_PITCHYAW and transit:
+            continue
+        wp_owner = by_wp.get(it.seq) if it.command == CMD_NAV_WAYPOINT else None
+        if it.command == CMD_NAV_WAYPOINT and (
+            transit or (wp_owner is not None and wp_owner.id not in keep)
+        ):
+            params = (0.0, *it.params[1:])  # no hold where no photo is taken
+            it = replace(it, params=params)
+        seq = len(out)
+        if wp_owner is not None and wp_owner.id in keep:
+            new_wp[wp_owner.id] = seq
+        if owner is not None:
+            new_cap[owner.id] = seq
+        out.append(replace(it, seq=seq))
+    last = plan.items[-1]
+    rtl = (
+        last
+        if last.command == CMD_NAV_RETURN_TO_LAUNCH
+        else PlanItem(0, CMD_NAV_RETURN_TO_LAUNCH, 2, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    )
+    out.append(replace(rtl, seq=len(out)))
+    new_vps = tuple(replace(v, waypoint_seq=new_wp[v.id], capture_seq=new_cap[v.id]) for v in vps)
+    full = _path_length_m(list(plan.items))
+    part = _path_length_m(out)
+    scale = part / full if full > 0 else 1.0
+    return replace(
+        plan,
+        items=tuple(out),
+        viewpoints=new_vps,
+        time_s=plan.time_s * min(1.0, scale),
+    )
+
+
+def resume_plan(
+    mission_dir: str | Path, log_path: str | Path, sortie: int | None = None
+) -> FlightPlan:
+    """The reduced plan of the sortie flown in `log_path` (or `sortie`): only the viewpoints
+    the log has no successful capture of."""
+    flight = read_flight_log(log_path)
+    k = sortie if sortie is not None else log_sortie(flight)
+    plan = load_flight_plan(mission_dir, k)
+    reduced = reduced_plan(plan, remaining_ids(plan, flight))
+    return replace(reduced, resume_of=str(log_path))

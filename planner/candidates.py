@@ -1,0 +1,118 @@
+"""Candidate camera placement (paper, sec. 3.1).
+
+One fronto-parallel candidate per (subdivided) triangle T: at C = Tc + d * Tn looking along -Tn,
+with d = s * f / p the distance giving the ground sampling distance s. A candidate that would
+be inside the object, occluded from Tc, or within the safety margin of any surface is moved
+along Tn to the feasible distance closest to d, searched on a grid of distances in
+[margin, gsd_max_factor * d] (moving further than that would break the GSD bound). It is dropped
+when no distance is feasible, when it is below the minimum height above ground, or when looking
+along -Tn needs a gimbal pitch outside the camera's limits.
+
+Distance to the surface is computed against the mesh vertices with a KD-tree: after subdivision
+every surface point is within l / sqrt(3) of a vertex (l = the longest edge), so a candidate
+counts as outside the margin only if its vertex distance exceeds margin + l / sqrt(3). That is
+conservative: no feasible candidate is ever inside the margin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, yaw_pitch_from_look
+from pnd_fly.planner.visibility import RAY_EPS_M, first_hit_distance
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Feasible candidate cameras (parallel arrays, local frame)."""
+
+    positions: np.ndarray  # (k, 3) m
+    R_world_from_cam: np.ndarray  # (k, 3, 3)
+    yaw_rad: np.ndarray  # (k,)
+    pitch_rad: np.ndarray  # (k,)
+    triangle: np.ndarray  # (k,) index of the subdivided triangle each was made for
+    distance_m: np.ndarray  # (k,) distance from its triangle centre
+    n_total: int  # candidates before feasibility (one per triangle)
+    n_moved: int  # feasible candidates not at the nominal distance d
+    dropped: dict[str, int]  # reasons -> counts
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+
+def place_candidates(
+    mesh: trimesh.Trimesh,
+    sub: trimesh.Trimesh,
+    camera: Camera,
+    distance_m: float,
+    margin_m: float,
+    ground_z_m: float,
+    min_height_m: float,
+    gsd_max_factor: float = 1.5,
+    steps: int = 24,
+    intersector=None,
+) -> Candidates:
+    """Place and filter one candidate per triangle of `sub` (the subdivided mesh).
+
+    mesh: the validated original mesh (ray casting); sub: its subdivision (triangle samples).
+    """
+    centres = sub.triangles_center
+    normals = sub.face_normals
+    n = len(centres)
+    dropped: dict[str, int] = {}
+
+    look = -normals
+    yaw, pitch = yaw_pitch_from_look(look)
+    pitch_deg = np.degrees(pitch)
+    gimbal_ok = (pitch_deg >= camera.gimbal_pitch_min_deg - 1e-9) & (
+        pitch_deg <= camera.gimbal_pitch_max_deg + 1e-9
+    )
+    dropped["gimbal_limits"] = int((~gimbal_ok).sum())
+
+    # Distances along the normal to try: d itself plus a grid over [margin, gsd_max_factor d].
+    t_max = gsd_max_factor * distance_m
+    grid = np.unique(np.concatenate([[distance_m], np.linspace(margin_m, t_max, steps)]))
+    grid = grid[(grid >= margin_m) & (grid <= t_max)]
+    idx = np.flatnonzero(gimbal_ok)
+    # Occlusion from Tc along Tn: the candidate must lie before the first surface the normal ray hits.
+    hit = first_hit_distance(mesh, centres[idx] + RAY_EPS_M * normals[idx], normals[idx], intersector)
+    pts = centres[idx, None, :] + grid[None, :, None] * normals[idx, None, :]  # (m, g, 3)
+    tree = cKDTree(sub.vertices)
+    slack = float(sub.edges_unique_length.max()) / np.sqrt(3.0)
+    near, _ = tree.query(pts.reshape(-1, 3), distance_upper_bound=margin_m + slack + 1e-9)
+    clear = (near > margin_m + slack).reshape(pts.shape[:2])
+    unoccluded = grid[None, :] < hit[:, None] - RAY_EPS_M
+    high = pts[..., 2] >= ground_z_m + min_height_m
+    feasible = clear & unoccluded & high
+    # Closest feasible distance to d; ties go to the larger distance (better footprint).
+    score = np.where(feasible, np.abs(grid[None, :] - distance_m) - 1e-9 * grid[None, :], np.inf)
+    best = score.argmin(axis=1)
+    any_ok = np.isfinite(score[np.arange(len(idx)), best])
+    for name, mask in (
+        ("below_min_height", ~(clear & unoccluded).any(1) & False),
+    ):
+        del name, mask
+    no_clear = ~(clear & unoccluded).any(axis=1)
+    dropped["inside_margin_or_occluded"] = int(no_clear.sum())
+    dropped["below_min_height"] = int((~any_ok & ~no_clear).sum())
+
+    keep = idx[any_ok]
+    t = grid[best[any_ok]]
+    positions = centres[keep] + t[:, None] * normals[keep]
+    R = R_world_from_cam_from_yaw_pitch(yaw[keep], pitch[keep])
+    return Candidates(
+        positions=positions,
+        R_world_from_cam=R,
+        yaw_rad=yaw[keep],
+        pitch_rad=pitch[keep],
+        triangle=keep,
+        distance_m=t,
+        n_total=n,
+        n_moved=int(np.sum(np.abs(t - distance_m) > 1e-9)),
+        dropped=dropped,
+    )

@@ -1,0 +1,41 @@
+"""Camera orientation on a multicopter gimbal: vehicle yaw + gimbal pitch, roll fixed at 0.
+
+Frames: `local` (metres, z up). Camera axes follow OpenCV (x right, y down, z forward);
+`R_world_from_cam` has those axes as its columns, expressed in the local frame. Yaw is the
+direction of the optical axis projected on the local xy plane, counter-clockwise from +x;
+pitch is the elevation of the optical axis (0 horizontal, -pi/2 straight down).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+def R_world_from_cam_from_yaw_pitch(yaw_rad: np.ndarray, pitch_rad: np.ndarray) -> np.ndarray:
+    """(k,) yaw, (k,) pitch (rad) -> (k, 3, 3) R_world_from_cam with zero roll."""
+    yaw = np.asarray(yaw_rad, dtype=float).reshape(-1)
+    pitch = np.asarray(pitch_rad, dtype=float).reshape(-1)
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    z_cam = np.stack([cp * cy, cp * sy, sp], axis=1)  # forward
+    x_cam = np.stack([sy, -cy, np.zeros_like(yaw)], axis=1)  # right, horizontal
+    y_cam = np.cross(z_cam, x_cam)  # down-ish
+    return np.stack([x_cam, y_cam, z_cam], axis=2)
+
+
+def yaw_pitch_from_look(look: np.ndarray, yaw_if_vertical_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3) viewing directions (local) -> (k,) yaw and (k,) pitch in rad. A vertical view has
+    no yaw of its own; it gets `yaw_if_vertical_rad`."""
+    look = np.asarray(look, dtype=float).reshape(-1, 3)
+    look = look / np.linalg.norm(look, axis=1, keepdims=True)
+    horizontal = np.hypot(look[:, 0], look[:, 1])
+    yaw = np.where(horizontal > 1e-6, np.arctan2(look[:, 1], look[:, 0]), yaw_if_vertical_rad)
+    pitch = np.arcsin(np.clip(look[:, 2], -1.0, 1.0))
+    return yaw, pitch
+
+
+def look_at(positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(k, 3) camera centres and (k, 3) targets (local) -> (k, 3, 3) zero-roll R_world_from_cam."""
+    yaw, pitch = yaw_pitch_from_look(np.asarray(targets) - np.asarray(positions))
+    return R_world_from_cam_from_yaw_pitch(yaw, pitch)

@@ -1,0 +1,171 @@
+"""Synthetic images of a mesh: Embree ray casting with a procedural, world-fixed texture.
+
+The texture needs no UVs: the albedo of a surface point is multi-octave value noise evaluated
+at the point's 3D coordinates in the `local` frame, so every view of the same point sees the
+same pattern (which is what structure-from-motion needs). Shading is Lambertian with one fixed
+light direction plus ambient light; rays that hit nothing show a uniform sky (`SKY_VALUE`).
+Images are 8-bit grayscale, row-major (v, u), OpenCV pixel convention (pixel centres at
+integer + 0.5 of the continuous coordinates in which (cx, cy) is given). Rendering is pure
+numpy on top of Embree and therefore deterministic: the same inputs give the same bytes.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from pnd_fly.errors import InputError
+from pnd_fly.planner.camera import Camera
+
+log = logging.getLogger(__name__)
+
+SKY_VALUE = 235
+"""Gray value (0-255) of pixels whose ray hits no surface."""
+
+LIGHT_DIR_LOCAL = np.array([0.35, 0.25, 0.90]) / np.linalg.norm([0.35, 0.25, 0.90])
+"""(3,) unit vector towards the light, local frame."""
+
+_OCTAVES = 5
+_AMBIENT = 0.5
+
+
+def ray_intersector(mesh: trimesh.Trimesh) -> Any:
+    """The mesh's Embree ray intersector (`trimesh.ray.ray_pyembree.RayMeshIntersector`).
+
+    Raises `InputError` when Embree (the `embreex` package) is unavailable, instead of silently
+    falling back to trimesh's pure-Python intersector, which is orders of magnitude slower.
+    """
+    try:
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+    except ImportError as exc:  # pragma: no cover - embreex is a hard dependency
+        raise InputError(f"Embree ray casting unavailable (install embreex): {exc}") from None
+    ray = mesh.ray
+    if isinstance(ray, RayMeshIntersector):
+        return ray
+    return RayMeshIntersector(mesh)  # pragma: no cover - trimesh picks embree when present
+
+
+def first_hits(
+    intersector: Any, origins: np.ndarray, directions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """First intersection of each ray.
+
+    origins, directions: (k, 3) local frame (directions need not be unit).
+    Returns (tri (k,) int, -1 for no hit; location (k, 3) m, NaN for no hit).
+    """
+    k = len(origins)
+    tri = np.full(k, -1, dtype=np.int64)
+    loc = np.full((k, 3), np.nan)
+    if k == 0:
+        return tri, loc
+    locations, index_ray, index_tri = intersector.intersects_location(
+        origins, directions, multiple_hits=False
+    )
+    tri[index_ray] = index_tri
+    loc[index_ray] = locations
+    return tri, loc
+
+
+def _hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
+    """Deterministic pseudo-random value in [0, 1) per integer lattice point (any shape)."""
+    h = (
+        ix.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+        ^ iy.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
+        ^ iz.astype(np.uint64) * np.uint64(0x165667B19E3779F9)
+        ^ np.uint64(seed * 0x27D4EB2F165667C5 % (1 << 64))
+    )
+    # splitmix64 finaliser (uint64 arithmetic wraps modulo 2**64)
+    h ^= h >> np.uint64(30)
+    h *= np.uint64(0xBF58476D1CE4E5B9)
+    h ^= h >> np.uint64(27)
+    h *= np.uint64(0x94D049BB133111EB)
+    h ^= h >> np.uint64(31)
+    return (h >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+
+
+def value_noise(points_local_m: np.ndarray, cell_m: float, seed: int = 0) -> np.ndarray:
+    """Smooth value noise in [0, 1) at (k, 3) points with lattice spacing `cell_m` (m).
+
+    Trilinear interpolation of hashed lattice values with a smoothstep fade. Returns (k,).
+    """
+    q = np.asarray(points_local_m, dtype=np.float64) / cell_m
+    base = np.floor(q)
+    f = q - base
+    f = f * f * (3.0 - 2.0 * f)
+    i = base.astype(np.int64)
+    out = np.zeros(len(q))
+    for dx in (0, 1):
+        wx = f[:, 0] if dx else 1.0 - f[:, 0]
+        for dy in (0, 1):
+            wy = f[:, 1] if dy else 1.0 - f[:, 1]
+            for dz in (0, 1):
+                wz = f[:, 2] if dz else 1.0 - f[:, 2]
+                out += wx * wy * wz * _hash01(i[:, 0] + dx, i[:, 1] + dy, i[:, 2] + dz, seed)
+    return out
+
+
+def albedo(points_local_m: np.ndarray, cell_m: float) -> np.ndarray:
+    """Texture albedo in [0, 1] at (k, 3) surface points: `_OCTAVES` octaves of value noise.
+
+    The finest octave has lattice spacing `cell_m`; each coarser one doubles it (weight
+    doubles too, so coarse structure dominates but fine detail stays). Contrast is stretched
+    so the result spans roughly [0.05, 0.95].
+    """
+    total = np.zeros(len(points_local_m))
+    weight_sum = 0.0
+    for octave in range(_OCTAVES):
+        w = 0.6**octave
+        total += w * value_noise(points_local_m, cell_m * 2.0**octave, seed=octave + 1)
+        weight_sum += w
+    a = total / weight_sum
+    return np.clip(0.5 + (a - 0.5) * 2.6, 0.03, 0.97)
+
+
+def render_view(
+    mesh: trimesh.Trimesh,
+    camera: Camera,
+    position_local_m: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    downscale: int = 1,
+    texture_cell_m: float = 0.05,
+    intersector: Any | None = None,
+) -> np.ndarray:
+    """Render one view. Returns a (H // downscale, W // downscale) uint8 grayscale image.
+
+    position_local_m: (3,) camera centre, local frame (m). R_world_from_cam: (3, 3), columns are
+    the camera's x right, y down, z forward axes in the local frame. `downscale` K renders at
+    1/K resolution with intrinsics scaled accordingly (fx/K, cx/K...). `texture_cell_m` is the
+    finest texture scale in metres (choose a few output pixels' GSD for SfM). `intersector`:
+    pass `ray_intersector(mesh)` to reuse its acceleration structure across views.
+    """
+    if downscale < 1 or int(downscale) != downscale:
+        raise InputError(f"downscale must be a positive integer, got {downscale!r}")
+    if texture_cell_m <= 0:
+        raise InputError(f"texture cell must be > 0 m, got {texture_cell_m!r}")
+    k = int(downscale)
+    width, height = camera.width_px // k, camera.height_px // k
+    fx, fy = camera.fx_px / k, camera.fy_px / k
+    cx, cy = camera.cx_px / k, camera.cy_px / k
+    u = (np.arange(width) + 0.5 - cx) / fx
+    v = (np.arange(height) + 0.5 - cy) / fy
+    uu, vv = np.meshgrid(u, v)
+    dirs_cam = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)], axis=1)
+    R = np.asarray(R_world_from_cam, dtype=float)
+    dirs = dirs_cam @ R.T
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    origins = np.broadcast_to(np.asarray(position_local_m, dtype=float), dirs.shape)
+    ray = intersector if intersector is not None else ray_intersector(mesh)
+    tri, loc = first_hits(ray, np.ascontiguousarray(origins), dirs)
+    image = np.full(width * height, float(SKY_VALUE))
+    hit = tri >= 0
+    if np.any(hit):
+        normals = mesh.face_normals[tri[hit]]
+        facing = np.einsum("ij,ij->i", normals, -dirs[hit])
+        normals = np.where(facing[:, None] < 0, -normals, normals)  # light both sides
+        lambert = np.clip(normals @ LIGHT_DIR_LOCAL, 0.0, 1.0)
+        shade = _AMBIENT + (1.0 - _AMBIENT) * lambert
+        image[hit] = 255.0 * albedo(loc[hit], texture_cell_m) * shade
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8).reshape(height, width)

@@ -1,0 +1,215 @@
+"""View selection (paper, sec. 3.3, Algorithm 1): greedy by support under an overlap constraint,
+with the histogram update, until enough of the surface is reconstructed.
+
+A triangle T is *reconstructed* by the selected set R when
+- condition 1: R holds a camera from every bin of T's original histogram, or
+- condition 2: Phi(Tc, cameras of R that see Tc) <= phi(Tc), the Monte Carlo threshold.
+Departure from the paper (documented in README): a point seen by a single camera cannot be
+triangulated, so condition 1 only counts for triangles whose histogram has >= 2 non-empty bins;
+a single-bin triangle can only be reconstructed by condition 2, whose Monte Carlo draws then
+take two distinct cameras of that bin. The completeness target is measured over the
+*reconstructable* triangles (seen by >= 2 candidates); the share of all triangles is reported.
+
+Overlap(Ci, Cj): the triangle centres both cameras see (in frustum, unoccluded, at up to the
+*overlap* angle, default 60 deg: features still match there, while the 40 deg limit is a
+triangulation-quality bound; with 40 deg a camera looking at a roof and one looking at a wall
+of a building with sharp eaves would share nothing, and the overlap chain could not pass the
+eaves) and their spread over the image (the
+paper's coverage criterion): over a coarse grid on the image (default 16 x 12 cells), the
+share of the cells holding any centre the camera sees that also hold a centre both see; the
+smaller of the two images' values. Normalising by the cells the object occupies rather than by
+the whole image keeps the measure meaningful when the building fills only part of the frame.
+At least `min_shared` common centres are required too.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.clustering import Histograms, gather
+from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Selection:
+    selected: np.ndarray  # (r,) candidate indices in selection order
+    reconstructed: np.ndarray  # (n_tris,) 0 no, 1 by condition 1, 2 by condition 2
+    reconstructable: np.ndarray  # (n_tris,) bool: seen by >= 2 candidates
+    phi: np.ndarray  # (n_tris,) Monte Carlo threshold (m^2), inf where undefined
+    overlap_with_earlier: np.ndarray  # (r,) best overlap of each selected camera with an earlier one
+    stop_reason: str
+
+
+def _jacobian_rows(h: Histograms, pair_idx: np.ndarray, R: np.ndarray, camera: Camera):
+    p = h.pairs
+    xz = (p.u_px[pair_idx] - camera.cx_px) / camera.fx_px
+    yz = (p.v_px[pair_idx] - camera.cy_px) / camera.fy_px
+    return projection_jacobian_rows(
+        R[p.cam[pair_idx]], xz, yz, p.depth_m[pair_idx], camera.fx_px, camera.fy_px
+    )
+
+
+def monte_carlo_threshold(
+    h: Histograms, R: np.ndarray, camera: Camera, trials: int, rng: np.random.Generator,
+    sigma_px: float = 1.0,
+) -> np.ndarray:
+    """(n_tris,) phi(Tc) = mean over `trials` draws of Phi(Tc, one random camera per non-empty
+    bin) (Eq. 2); two distinct cameras for single-bin triangles; inf where impossible."""
+    counts = h.bin_counts().reshape(-1)  # per key
+    keys = np.flatnonzero(counts > 0)
+    tri_of_key = keys // h.n_bins
+    nonempty = np.bincount(tri_of_key, minlength=h.n_tris)
+    single = nonempty == 1
+    extra_keys = keys[single[tri_of_key] & (counts[keys] >= 2)]
+    total = np.zeros(h.n_tris)
+    for _ in range(trials):
+        first = rng.integers(0, counts[keys])
+        pick = [h.key_order[h.key_ptr[keys] + first]]
+        groups = [tri_of_key]
+        if len(extra_keys):
+            c = counts[extra_keys]
+            f0 = first[np.searchsorted(keys, extra_keys)]
+            second = (f0 + 1 + rng.integers(0, c - 1)) % c
+            pick.append(h.key_order[h.key_ptr[extra_keys] + second])
+            groups.append(extra_keys // h.n_bins)
+        idx = np.concatenate(pick)
+        a0, a1 = _jacobian_rows(h, idx, R, camera)
+        info = information_sum(a0, a1, np.concatenate(groups), h.n_tris, sigma_px)
+        total += e_optimality(info)
+    return total / trials
+
+
+def select_views(
+    h: Histograms,
+    R: np.ndarray,
+    camera: Camera,
+    *,
+    target: float = 0.95,
+    overlap_threshold: float = 0.5,
+    grid: tuple[int, int] = (16, 12),
+    min_shared: int = 20,
+    mc_trials: int = 20,
+    sigma_px: float = 1.0,
+    seed: int = 0,
+    max_views: int | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> Selection:
+    """Algorithm 1 on the histograms `h` of candidates with orientations R (k, 3, 3)."""
+    rng = np.random.default_rng(seed)
+    p = h.pairs
+    n_cams, n_tris = h.n_cams, h.n_tris
+    cam = p.cam.astype(np.int64)
+    tri = p.tri.astype(np.int64)
+    phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
+    seen_by = np.bincount(tri[h.in_hist], minlength=n_tris)
+    reconstructable = seen_by >= 2
+    n_target = target * max(int(reconstructable.sum()), 1)
+    multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
+
+    active = h.in_hist.copy()
+    support = np.bincount(cam[active], minlength=n_cams).astype(np.int64)
+    covered = np.zeros(n_tris, dtype=np.int64)
+    info = np.zeros((n_tris, 3, 3))
+    n_seen = np.zeros(n_tris, dtype=np.int64)
+    done = np.zeros(n_tris, dtype=np.int8)
+    chosen = np.zeros(n_cams, dtype=bool)
+    best_overlap = np.zeros(n_cams)
+    gx, gy = grid
+    cell = (np.minimum((p.u_px / camera.width_px * gx).astype(np.int64), gx - 1)
+            + gx * np.minimum((p.v_px / camera.height_px * gy).astype(np.int64), gy - 1))
+    n_cells = gx * gy
+    cell_in_new = np.full(n_tris, -1, dtype=np.int64)
+
+    def deactivate(idx: np.ndarray) -> None:
+        idx = idx[active[idx]]
+        active[idx] = False
+        np.subtract.at(support, cam[idx], 1) if len(idx) < 4096 else support.__isub__(
+            np.bincount(cam[idx], minlength=n_cams))
+
+    scratch = np.zeros((n_cams, n_cells), dtype=bool)
+
+    def occupied(cams: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """(n_cams,) number of distinct image cells among the pairs (cams, cells)."""
+        scratch[cams, cells] = True
+        out = np.count_nonzero(scratch, axis=1)
+        scratch[cams, cells] = False
+        return out
+
+    cells_seen = np.maximum(occupied(cam, cell), 1)
+
+    selected: list[int] = []
+    overlaps: list[float] = []
+    stop = "no camera with support left"
+    while True:
+        if selected:
+            eligible = ~chosen & (support > 0) & (best_overlap > overlap_threshold)
+            log.debug("support>0: %d, overlap max %.3f among them %.3f", int((support > 0).sum()), float(best_overlap.max()), float(best_overlap[support > 0].max(initial=0)))
+            if not eligible.any():
+                stop = ("no camera meets the overlap constraint"
+                        if (~chosen & (support > 0)).any() else "no camera with support left")
+                break
+            c = int(np.argmax(np.where(eligible, support, -1)))
+        else:
+            if support.max() <= 0:
+                break
+            c = int(np.argmax(support))
+        overlaps.append(float(best_overlap[c]) if selected else 1.0)
+        selected.append(c)
+        chosen[c] = True
+        own_all = h.cam_order[h.cam_ptr[c] : h.cam_ptr[c + 1]]
+        own = own_all[h.in_hist[own_all]]
+        t_own = tri[own]
+        # Histogram update: in every T_H containing c, remove all cameras of c's bin.
+        open_ = done[t_own] == 0
+        deactivate(gather(h.key_ptr, h.key_order, h.key(own[open_])))
+        covered[t_own] |= 1 << h.bin[own]
+        a0, a1 = _jacobian_rows(h, own, R, camera)
+        info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)
+        n_seen[t_own] += 1
+        # Reconstructed triangles support no camera any more.
+        t_open = t_own[open_]
+        cond1 = (covered[t_open] == h.bins_mask[t_open]) & multi_bin[t_open] & (n_seen[t_open] >= 2)
+        phi_now = e_optimality(info[t_open])
+        cond2 = np.isfinite(phi_now) & (phi_now <= phi[t_open])
+        done[t_open[cond2]] = 2
+        done[t_open[cond1]] = 1
+        newly = t_open[cond1 | cond2]
+        if len(newly):
+            deactivate(gather(h.tri_ptr, h.tri_order, newly))
+        support[c] = 0
+        # Overlap of every other candidate with c, over the triangle centres both see.
+        t_all = tri[own_all]
+        cell_in_new[t_all] = cell[own_all]
+        shared = gather(h.tri_ptr, h.tri_order, t_all)
+        shared = shared[cam[shared] != c]
+        in_other = occupied(cam[shared], cell[shared]) / cells_seen
+        in_new = occupied(cam[shared], cell_in_new[tri[shared]]) / cells_seen[c]
+        ov = np.minimum(in_other, in_new)
+        ov[np.bincount(cam[shared], minlength=n_cams) < min_shared] = 0.0
+        np.maximum(best_overlap, ov, out=best_overlap)
+        cell_in_new[t_all] = -1
+        n_done = int(np.count_nonzero(done[reconstructable]))
+        if progress:
+            progress(len(selected), n_done / max(int(reconstructable.sum()), 1))
+        if n_done >= n_target:
+            stop = f"{target:.0%} of the reconstructable surface reached"
+            break
+        if max_views is not None and len(selected) >= max_views:
+            stop = "view limit reached"
+            break
+    log.info("selected %d views: %s", len(selected), stop)
+    return Selection(
+        selected=np.array(selected, dtype=np.int64),
+        reconstructed=done,
+        reconstructable=reconstructable,
+        phi=phi,
+        overlap_with_earlier=np.array(overlaps),
+        stop_reason=stop,
+    )

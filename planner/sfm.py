@@ -1,0 +1,330 @@
+"""Synthetic structure-from-motion check (the paper's validation, as a feature).
+
+Every planned view is rendered (`render.render_view`: Embree ray casting, procedural texture,
+the camera's intrinsics scaled by 1/downscale) and the renders go through COLMAP via pycolmap
+(optional dependency group `sfm`):
+
+1. feature extraction (SIFT, CPU) into a fresh database, one shared PINHOLE camera with the
+   known intrinsics;
+2. matching: exhaustive for up to `exhaustive_max_views` images, otherwise the image pairs whose
+   planned views see common surface (`covisible_pairs` on the evaluation's visibility of
+   triangle centres; like spatial matching with pose priors, but aware of where the cameras
+   look), at most `max_pairs_per_view` best partners per view;
+3. incremental mapping with the intrinsics held fixed (no focal, principal point or extra
+   parameter refinement); the largest model is kept;
+4. alignment of the model to the mesh frame by the registered camera centres (similarity,
+   Umeyama's closed form, planned centres as targets);
+5. the paper's table: registered images, 3D points, % of points within 5 cm and 50 cm of the
+   mesh (trimesh closest-point distance), camera centre error mean/max after alignment.
+
+Renders are exact (no noise, perfect poses), so the check measures the network geometry and
+texture overlap, not image quality. Run time on 2 CPU cores is dominated by SIFT matching.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from pnd_fly.errors import InputError, PlanningError
+from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.render import ray_intersector, render_view
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int], None]
+"""progress(stage, done, total): called as work advances (stage names: render, features,
+matching, mapping, analysis)."""
+
+
+def pycolmap_available() -> bool:
+    try:
+        import pycolmap  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass(frozen=True)
+class SfmResult:
+    """Outcome of one SfM check (the paper's Table columns plus timings)."""
+
+    images: int
+    registered: int
+    points: int
+    points_within_5cm_pct: float
+    points_within_50cm_pct: float
+    camera_error_mean_m: float
+    camera_error_max_m: float
+    models: int
+    downscale: int
+    texture_cell_m: float
+    pairs_matched: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "images": self.images,
+            "registered": self.registered,
+            "points": self.points,
+            "points_within_5cm_pct": round(self.points_within_5cm_pct, 2),
+            "points_within_50cm_pct": round(self.points_within_50cm_pct, 2),
+            "camera_error_mean_m": _round(self.camera_error_mean_m, 4),
+            "camera_error_max_m": _round(self.camera_error_max_m, 4),
+            "models": self.models,
+            "downscale": self.downscale,
+            "texture_cell_m": round(self.texture_cell_m, 4),
+            "pairs_matched": self.pairs_matched,
+            "seconds": {k: round(v, 2) for k, v in self.seconds.items()},
+        }
+
+
+def _round(value: float, digits: int) -> float | None:
+    return round(value, digits) if math.isfinite(value) else None
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity dst ~ s * R @ src + t minimising squared error (Umeyama 1991).
+
+    src, dst: (k, 3), k >= 3 not collinear. Returns (s, R (3, 3), t (3,)).
+    """
+    src = np.asarray(src, dtype=float)
+    dst = np.asarray(dst, dtype=float)
+    mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
+    xs, xd = src - mu_s, dst - mu_d
+    var_s = float((xs**2).sum()) / len(src)
+    cov = xd.T @ xs / len(src)
+    U, S, Vt = np.linalg.svd(cov)
+    sign = np.ones(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        sign[2] = -1.0
+    R = U @ np.diag(sign) @ Vt
+    s = float((S * sign).sum()) / var_s if var_s > 0 else 1.0
+    t = mu_d - s * R @ mu_s
+    return s, R, t
+
+
+def covisible_pairs(visible: np.ndarray, min_shared_fraction: float, max_per_view: int) -> np.ndarray:
+    """(p, 2) index pairs i < j of views that see common surface points.
+
+    visible: (n, m) bool, views x points. A pair qualifies when the points both see are at
+    least `min_shared_fraction` of the points seen by the view that sees fewer (and at least 3);
+    each view keeps its `max_per_view` qualifying partners with the most shared points, and a
+    pair is matched when either end keeps it.
+    """
+    v = visible.astype(np.float32)
+    shared = v @ v.T
+    count = np.diag(shared).copy()
+    np.fill_diagonal(shared, 0.0)
+    n = len(shared)
+    ok = (shared >= np.maximum(3.0, min_shared_fraction * np.minimum(count[:, None], count[None, :])))
+    score = np.where(ok, shared, -1.0)
+    keep = np.zeros((n, n), dtype=bool)
+    if n > 1:
+        k = min(max_per_view, n - 1)
+        best = np.argsort(-score, axis=1, kind="stable")[:, :k]
+        keep[np.repeat(np.arange(n), k), best.ravel()] = True
+    keep &= ok
+    keep |= keep.T
+    i, j = np.nonzero(np.triu(keep, 1))
+    return np.stack([i, j], axis=1)
+
+
+def run_sfm_check(
+    positions_local_m: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    camera: Camera,
+    mesh: trimesh.Trimesh,
+    workdir: str | Path,
+    *,
+    downscale: int = 4,
+    texture_cell_m: float | None = None,
+    visible: np.ndarray | None = None,
+    exhaustive_max_views: int = 40,
+    min_shared_fraction: float = 0.1,
+    pair_max_angle_deg: float = 80.0,
+    max_pairs_per_view: int = 20,
+    max_features: int = 4096,
+    num_threads: int = -1,
+    seed: int = 0,
+    keep_files: bool = True,
+    progress: Progress | None = None,
+) -> SfmResult:
+    """Render the views, run COLMAP (pycolmap) and score the model; see module docstring.
+
+    positions_local_m (n, 3) m and R_world_from_cam (n, 3, 3) in the local frame of `mesh`.
+    workdir receives images/, database.db and sparse/ (removed afterwards unless keep_files).
+    texture_cell_m: finest texture scale; default 2.5 pixels of the median render GSD.
+    visible: (n, m) views x surface points used for pair selection when there are more than
+    `exhaustive_max_views` views; by default `evaluate.evaluate_views` with the viewing-angle
+    limit relaxed to `pair_max_angle_deg` (SIFT matches well beyond the 40 deg of the paper's
+    reconstruction rule, and views aimed at a corner see both walls at ~45 deg).
+    """
+    try:
+        import pycolmap
+    except ImportError:
+        raise InputError("the SfM check needs pycolmap: pip install 'pnd-fly[sfm]'") from None
+    from PIL import Image
+
+    pos = np.asarray(positions_local_m, dtype=float).reshape(-1, 3)
+    rot = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
+    n = len(pos)
+    if n < 2:
+        raise PlanningError("the SfM check needs at least 2 views")
+    report = progress or (lambda stage, done, total: None)
+    seconds: dict[str, float] = {}
+    work = Path(workdir)
+    images_dir = work / "images"
+    for sub in ("images", "sparse"):
+        shutil.rmtree(work / sub, ignore_errors=True)
+    (work / "database.db").unlink(missing_ok=True)
+    images_dir.mkdir(parents=True, exist_ok=True)
+    (work / "sparse").mkdir(exist_ok=True)
+
+    if texture_cell_m is None:
+        depth = np.einsum("ij,ij->i", mesh.centroid - pos, rot[:, :, 2])
+        depth = depth[depth > 0]
+        median_depth = float(np.median(depth)) if len(depth) else camera.distance_for_gsd(0.01)
+        texture_cell_m = 2.5 * downscale * float(camera.gsd_at(median_depth))
+    t0 = time.perf_counter()
+    ray = ray_intersector(mesh)
+    names = [f"view_{i:04d}.png" for i in range(n)]
+    for i in range(n):
+        img = render_view(mesh, camera, pos[i], rot[i], downscale, texture_cell_m, intersector=ray)
+        Image.fromarray(img).save(images_dir / names[i])
+        report("render", i + 1, n)
+    seconds["render"] = time.perf_counter() - t0
+
+    pycolmap.set_random_seed(seed)
+    db = work / "database.db"
+    k = downscale
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "PINHOLE"
+    reader.camera_params = ",".join(
+        f"{v:.6f}" for v in (camera.fx_px / k, camera.fy_px / k, camera.cx_px / k, camera.cy_px / k)
+    )
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = num_threads
+    extraction.sift.max_num_features = max_features
+    t0 = time.perf_counter()
+    report("features", 0, n)
+    pycolmap.extract_features(
+        db,
+        images_dir,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
+    )
+    report("features", n, n)
+    seconds["features"] = time.perf_counter() - t0
+
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = num_threads
+    t0 = time.perf_counter()
+    if n <= exhaustive_max_views:
+        pairs_matched = n * (n - 1) // 2
+        report("matching", 0, pairs_matched)
+        pycolmap.match_exhaustive(db, matching_options=matching, device=pycolmap.Device.cpu)
+    else:
+        if visible is None:
+            from pnd_fly.planner.evaluate import evaluate_views
+
+            visible = evaluate_views(pos, rot, camera, mesh, max_angle_deg=pair_max_angle_deg).visible
+        pairs = covisible_pairs(visible, min_shared_fraction, max_pairs_per_view)
+        pairs_matched = len(pairs)
+        report("matching", 0, pairs_matched)
+        pair_file = work / "pairs.txt"
+        pair_file.write_text("".join(f"{names[i]} {names[j]}\n" for i, j in pairs))
+        pairing = pycolmap.ImportedPairingOptions()
+        pairing.match_list_path = pair_file
+        pycolmap.match_image_pairs(
+            db, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+        )
+    report("matching", pairs_matched, pairs_matched)
+    seconds["matching"] = time.perf_counter() - t0
+
+    options = pycolmap.IncrementalPipelineOptions()
+    options.ba_refine_focal_length = False
+    options.ba_refine_principal_point = False
+    options.ba_refine_extra_params = False
+    options.num_threads = num_threads
+    options.random_seed = seed
+    options.mapper.abs_pose_refine_focal_length = False
+    options.mapper.abs_pose_refine_extra_params = False
+    t0 = time.perf_counter()
+    registered_count = [0]
+
+    def next_image() -> None:
+        registered_count[0] += 1
+        report("mapping", registered_count[0], n)
+
+    report("mapping", 0, n)
+    models = pycolmap.incremental_mapping(
+        db, images_dir, work / "sparse", options=options, next_image_callback=next_image
+    )
+    seconds["mapping"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    report("analysis", 0, 1)
+    result = _score(models, names, pos, mesh)
+    seconds["analysis"] = time.perf_counter() - t0
+    report("analysis", 1, 1)
+    if not keep_files:
+        shutil.rmtree(work, ignore_errors=True)
+    return SfmResult(
+        images=n,
+        downscale=downscale,
+        texture_cell_m=texture_cell_m,
+        pairs_matched=pairs_matched,
+        models=len(models),
+        seconds=seconds,
+        **result,
+    )
+
+
+def _score(models: dict[int, Any], names: list[str], pos: np.ndarray, mesh: trimesh.Trimesh) -> dict[str, Any]:
+    """Align the largest model to the planned centres and measure it."""
+    empty: dict[str, Any] = {
+        "registered": 0,
+        "points": 0,
+        "points_within_5cm_pct": 0.0,
+        "points_within_50cm_pct": 0.0,
+        "camera_error_mean_m": math.nan,
+        "camera_error_max_m": math.nan,
+    }
+    if not models:
+        return empty
+    rec = max(models.values(), key=lambda r: r.num_reg_images())
+    index = {name: i for i, name in enumerate(names)}
+    est, truth = [], []
+    for image in rec.images.values():
+        if image.has_pose and image.name in index:
+            est.append(np.asarray(image.projection_center(), dtype=float))
+            truth.append(pos[index[image.name]])
+    registered = len(est)
+    xyz = np.array([p.xyz for p in rec.points3D.values()], dtype=float).reshape(-1, 3)
+    out = dict(empty, registered=registered, points=len(xyz))
+    if registered < 3:
+        return out
+    est_a, truth_a = np.array(est), np.array(truth)
+    s, R, t = umeyama(est_a, truth_a)
+    err = np.linalg.norm(s * est_a @ R.T + t - truth_a, axis=1)
+    out["camera_error_mean_m"] = float(err.mean())
+    out["camera_error_max_m"] = float(err.max())
+    if len(xyz):
+        aligned = s * xyz @ R.T + t
+        _, dist, _ = trimesh.proximity.closest_point(mesh, aligned)
+        out["points_within_5cm_pct"] = 100.0 * float(np.mean(dist <= 0.05))
+        out["points_within_50cm_pct"] = 100.0 * float(np.mean(dist <= 0.5))
+    return out

@@ -1,0 +1,145 @@
+"""Which cameras see which surface points: frustum, viewing angle, resolution and occlusion.
+
+All functions are batched over arrays; occlusion is one Embree ray cast (trimesh's
+`RayMeshIntersector` on embreex) per candidate pair, after the cheap vectorised tests have
+removed every pair that fails them. Frames: everything in `local` metres; cameras are given by
+centres (k, 3) and `R_world_from_cam` (k, 3, 3) with OpenCV axes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from pnd_fly.planner.camera import Camera
+
+RAY_EPS_M = 0.01  # ray origins are lifted this far off the surface along the normal
+
+
+def embree_intersector(mesh: trimesh.Trimesh) -> trimesh.ray.ray_pyembree.RayMeshIntersector:
+    """The Embree ray intersector for `mesh` (raises ImportError without embreex)."""
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    return RayMeshIntersector(mesh)
+
+
+def first_hit_distance(
+    mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray, intersector=None
+) -> np.ndarray:
+    """(n, 3) origins, (n, 3) unit directions -> (n,) distance to the first hit (inf if none)."""
+    origins = np.asarray(origins, dtype=float).reshape(-1, 3)
+    directions = np.asarray(directions, dtype=float).reshape(-1, 3)
+    out = np.full(len(origins), np.inf)
+    if len(origins) == 0:
+        return out
+    intersector = intersector or embree_intersector(mesh)
+    tri = intersector.intersects_first(origins, directions)
+    hit = tri >= 0
+    n = mesh.face_normals[tri[hit]]
+    p0 = mesh.triangles[tri[hit], 0]
+    denom = np.einsum("ij,ij->i", n, directions[hit])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.einsum("ij,ij->i", n, p0 - origins[hit]) / denom
+    # A ray grazing the plane of the hit face gives an unusable t: count it as a hit at 0.
+    out[hit] = np.where(np.isfinite(t), np.maximum(t, 0.0), 0.0)
+    return out
+
+
+def segment_clear(
+    mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, targets: np.ndarray, intersector=None
+) -> np.ndarray:
+    """(n,) True where the segment from surface point `points` (lifted along its `normals`)
+    to `targets` crosses no part of the mesh."""
+    origins = points + RAY_EPS_M * normals
+    d = targets - origins
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    d /= length[:, None]
+    hit = first_hit_distance(mesh, origins, d, intersector)
+    return hit >= length
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Camera-triangle pairs where the camera sees the triangle centre (parallel arrays)."""
+
+    cam: np.ndarray  # (p,) int camera index
+    tri: np.ndarray  # (p,) int triangle index
+    angle_rad: np.ndarray  # (p,) angle between triangle normal and the ray to the camera
+    u_px: np.ndarray  # (p,) image column of the triangle centre
+    v_px: np.ndarray  # (p,) image row
+    depth_m: np.ndarray  # (p,) depth along the optical axis
+    n_tested: int = 0  # pairs passing the cheap tests, i.e. rays cast
+
+    def __len__(self) -> int:
+        return len(self.cam)
+
+
+def visible_pairs(
+    mesh: trimesh.Trimesh,
+    centres: np.ndarray,
+    normals: np.ndarray,
+    positions: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    camera: Camera,
+    max_angle_rad: float,
+    max_gsd_m: float,
+    chunk: int = 128,
+    progress: Callable[[int], None] | None = None,
+    intersector=None,
+) -> Pairs:
+    """All (camera, triangle) pairs where camera k sees centre t: it projects inside the
+    image, lies in front of the camera, the angle between the triangle normal and the ray to the
+    camera is <= `max_angle_rad`, the GSD (depth / fx) is <= `max_gsd_m`, and the segment is
+    unoccluded by `mesh`.
+
+    centres, normals: (n, 3) triangle centres and unit outward normals (local).
+    positions: (k, 3); R_world_from_cam: (k, 3, 3).
+    """
+    centres = np.asarray(centres, dtype=float)
+    normals = np.asarray(normals, dtype=float)
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    Rs = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
+    cos_max = np.cos(max_angle_rad)
+    max_depth = max_gsd_m * camera.fx_px
+    tn = np.einsum("ij,ij->i", centres, normals)
+    cc2 = np.einsum("ij,ij->i", centres, centres)
+    parts: list[tuple[np.ndarray, ...]] = []
+    fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
+    half_w, half_h = 0.5 * camera.width_px, 0.5 * camera.height_px
+    # Dense (c, n) tests in float32, built from BLAS products only.
+    T32, N32 = centres.T.astype(np.float32), normals.T.astype(np.float32)
+    tn32, cc32 = tn.astype(np.float32), cc2.astype(np.float32)
+    for start in range(0, len(positions), chunk):
+        C = positions[start : start + chunk]
+        R = Rs[start : start + chunk]
+        c = len(C)
+        C32 = C.astype(np.float32)
+        along = C32 @ N32 - tn32[None, :]
+        dist2 = np.einsum("ij,ij->i", C32, C32)[:, None] + cc32[None, :] - 2.0 * (C32 @ T32)
+        ok = (along > 0) & (along * along >= (cos_max * cos_max) * dist2)
+        axes = []
+        for j in range(3):  # camera coordinates X_cam = R^T (T - C), one axis at a time
+            Rj = R[:, :, j].astype(np.float32)
+            axes.append(Rj @ T32 - np.einsum("ij,ij->i", Rj, C32)[:, None])
+        x, y, z = axes
+        ok &= (z > 0) & (z <= max_depth)
+        ok &= np.abs(fx * x + (cx - half_w) * z) < half_w * z
+        ok &= np.abs(fy * y + (cy - half_h) * z) < half_h * z
+        ci, ti = np.nonzero(ok)
+        zz = z[ci, ti].astype(float)
+        u = fx * x[ci, ti] / zz + cx
+        v = fy * y[ci, ti] / zz + cy
+        cos = along[ci, ti] / np.sqrt(np.maximum(dist2[ci, ti], 1e-12))
+        angle = np.arccos(np.clip(cos.astype(float), -1.0, 1.0))
+        parts.append((ci + start, ti, angle, u, v, zz))
+        if progress:
+            progress(c)
+    if not parts:
+        e = np.zeros(0)
+        return Pairs(e.astype(int), e.astype(int), e, e, e, e, 0)
+    cam, tri, angle, u, v, z = (np.concatenate(x) for x in zip(*parts, strict=True))
+    clear = segment_clear(mesh, centres[tri], normals[tri], positions[cam], intersector)
+    return Pairs(cam[clear], tri[clear], angle[clear], u[clear], v[clear], z[clear], n_tested=len(cam))

@@ -1,0 +1,814 @@
+"""PX4-like commander, navigator and position controller of the simulated vehicle.
+
+Advances in fixed simulated time steps (`step(dt_s)`), so that a run is deterministic for a seed
+whatever the wall-clock timing of the MAVLink side. Events for the MAVLink side (status texts,
+mission progress, camera triggers, mode and arming changes) are appended to `events` and
+drained by the vehicle after each step.
+
+Behaviour follows PX4 1.15-1.17 multicopter defaults: waypoints are reached within their
+acceptance radius (param2, else NAV_ACC_RAD) and NAV_MC_ALT_RAD vertically, then the yaw of
+param4 within MIS_YAW_ERR, then param1 hold seconds with the setpoint kept on the waypoint; DO
+items run immediately in sequence; a mission started on the ground takes off first; the mission
+ends in AUTO.LOITER unless its last item is RTL or LAND; RTL climbs to RTL_RETURN_ALT (within
+the RTL cone), returns at MPC_XY_CRUISE, descends and lands; landed, the vehicle disarms after
+COM_DISARM_LAND; armed without taking off it disarms after COM_DISARM_PRFLT.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from pnd_fly.sim import modes
+from pnd_fly.sim.dynamics import Battery, Limits, PointMass, Wind, step_point_mass, wrap_pi
+from pnd_fly.sim.frames import HomeFrame
+from pnd_fly.sim.gps import GpsErrorModel
+from pnd_fly.sim.mission_protocol import MissionItem
+from pnd_fly.sim.modes import Mode
+from pnd_fly.sim.params import ParamStore
+
+log = logging.getLogger(__name__)
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+LANDED_ON_GROUND = 1
+LANDED_IN_AIR = 2
+LANDED_TAKEOFF = 3
+LANDED_LANDING = 4
+
+MISSION_STATE_NO_MISSION = 1
+MISSION_STATE_NOT_STARTED = 2
+MISSION_STATE_ACTIVE = 3
+MISSION_STATE_PAUSED = 4
+MISSION_STATE_COMPLETE = 5
+
+SEV_EMERGENCY, SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 0, 2, 4, 5, 6
+
+NAV_COMMANDS = frozenset({16, 17, 18, 19, 20, 21, 22, 82, 84, 85, 93})
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+AMSL_FRAMES = frozenset({0, 5})
+
+GPS_FIX_DELAY_S = 3.0  # simulated seconds from boot to the first 3D fix / home
+
+
+@dataclass
+class _NavTarget:
+    n_m: float
+    e_m: float
+    d_m: float
+    acc_radius_m: float
+    yaw_rad: float | None  # required yaw at the target, None = free
+    hold_s: float
+    end_speed_mps: float = 0.0
+
+
+class Autopilot:
+    def __init__(
+        self,
+        params: ParamStore,
+        home: HomeFrame,
+        gps: GpsErrorModel,
+        wind: Wind,
+        battery: Battery,
+    ) -> None:
+        self.params = params
+        self.home = home
+        self.gps = gps
+        self.wind = wind
+        self.battery = battery
+        self.t_s = 0.0
+        self.truth = PointMass()
+        self.armed = False
+        self.mode: Mode = modes.HOLD
+        self.landed_state = LANDED_ON_GROUND
+        self.home_set = False
+        self.home_ned_m = (0.0, 0.0, 0.0)  # reported home in the true-launch NED frame
+        self.events: list[tuple[str, Any]] = []
+        self.items: tuple[MissionItem, ...] = ()
+        self.current_seq = 0
+        self.mission_state = MISSION_STATE_NO_MISSION
+        self.gimbal_pitch_deg = 0.0
+        self.gimbal_yaw_deg = 0.0  # relative to the vehicle heading
+        self.cruise_mps = params["MPC_XY_CRUISE"]
+        self.first_arm_t_s: float | None = None
+        self.link_lost = False
+        self.refuse_mission_next = 0
+        self._link_lost_since: float | None = None
+        self._dll_done = False
+        self._phase = ""  # sub-state of the current mode / mission item
+        self._phase_t_s = 0.0
+        self._target: _NavTarget | None = None
+        self._hold_ned: tuple[float, float, float] | None = None
+        self._takeoff_alt_m = 0.0
+        self._landed_t_s: float | None = None
+        self._armed_ground_t_s: float | None = None
+        self._refusal_disarm_t_s: float | None = None
+        self._jump_counts: dict[int, int] = {}
+        self._interval_capture: tuple[float, int, float] | None = None  # (interval, left, next t)
+        self._trig_dist_m = 0.0
+        self._trig_next_m = 0.0
+        self._dist_m = 0.0
+        self._bat_warned = 0
+        self._gf_breached = False
+        self._mission_started_on_ground = False
+        self._rtl_alt_m = 0.0
+
+    # ------------------------------------------------------------------ estimates
+    def est_ned_m(self) -> tuple[float, float, float]:
+        """Navigation estimate (truth + GPS error), NED m about the true launch point."""
+        err = self.gps.estimate_error_ned_m()
+        s = self.truth
+        return s.n_m + float(err[0]), s.e_m + float(err[1]), s.d_m + float(err[2])
+
+    def nav_ned_m(self) -> tuple[float, float, float]:
+        """Navigation estimate about the home position PX4 set (its estimate at boot): the
+        frame the controller works in; -d is the relative altitude the vehicle reports."""
+        n, e, d = self.est_ned_m()
+        hn, he, hd = self.home_ned_m
+        return n - hn, e - he, d - hd
+
+    def nav_from_wgs84(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+        n, e, d = self.home.ned_from_wgs84(lat_deg, lon_deg, alt_amsl_m)
+        hn, he, hd = self.home_ned_m
+        return n - hn, e - he, d - hd
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in (LANDED_IN_AIR, LANDED_LANDING)
+
+    @property
+    def gps_ok(self) -> bool:
+        return self.t_s >= GPS_FIX_DELAY_S and not self.gps.degraded
+
+    def _event(self, kind: str, data: Any = None) -> None:
+        self.events.append((kind, data))
+
+    def text(self, severity: int, text: str) -> None:
+        log.info("statustext: %s", text)
+        self._event("statustext", (severity, text))
+
+    # ------------------------------------------------------------------ mission storage
+    def set_mission(self, items: tuple[MissionItem, ...]) -> None:
+        """A new mission was uploaded (or cleared)."""
+        self.items = items
+        self._jump_counts = {}
+        if self.mode == modes.MISSION and self.in_air:
+            # PX4 keeps flying the new mission from its first item
+            self._enter_item(0)
+        else:
+            self.current_seq = 0
+        self.mission_state = MISSION_STATE_NOT_STARTED if items else MISSION_STATE_NO_MISSION
+        self._event("mission_current", self.current_seq)
+
+    def set_current(self, seq: int) -> bool:
+        if not 0 <= seq < max(1, len(self.items)):
+            return False
+        if self.mode == modes.MISSION and self.in_air:
+            self._enter_item(seq)
+        else:
+            self.current_seq = seq
+            if self.mission_state == MISSION_STATE_COMPLETE:
+                self.mission_state = MISSION_STATE_NOT_STARTED
+        self._event("mission_current", self.current_seq)
+        return True
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, force: bool = False) -> int:
+        if self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not force:
+            if not self.home_set or (not self.gps_ok and not self.params["COM_ARM_WO_GPS"]):
+                self.text(SEV_CRITICAL, "Arming denied: GPS fix and home position required")
+                return MAV_RESULT_DENIED
+            if self.mode in (modes.RTL, modes.LAND):
+                self.text(SEV_CRITICAL, "Arming denied: not in a mode that allows arming")
+                return MAV_RESULT_DENIED
+            if self.battery.remaining < self.params["BAT_CRIT_THR"]:
+                self.text(SEV_CRITICAL, "Arming denied: battery critically low")
+                return MAV_RESULT_DENIED
+        self.armed = True
+        if self.first_arm_t_s is None:
+            self.first_arm_t_s = self.t_s
+        self._armed_ground_t_s = self.t_s
+        self._dll_done = False
+        self.text(SEV_INFO, "Armed by external command")
+        self._event("armed", True)
+        if self.mode == modes.MISSION:
+            self._start_mission_flight()
+        return MAV_RESULT_ACCEPTED
+
+    def disarm(self, force: bool = False, reason: str = "external command") -> int:
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED
+        if self.in_air and not force:
+            self.text(SEV_CRITICAL, "Disarming denied: not landed")
+            return MAV_RESULT_DENIED
+        self.armed = False
+        self._armed_ground_t_s = None
+        self._landed_t_s = None
+        self._refusal_disarm_t_s = None
+        self.landed_state = LANDED_ON_GROUND if self.truth.on_ground else self.landed_state
+        self.text(SEV_INFO, f"Disarmed by {reason}")
+        self._event("armed", False)
+        if self.mission_state == MISSION_STATE_COMPLETE:
+            # PX4 resets a finished mission once landed
+            self.current_seq = 0
+            self.mission_state = MISSION_STATE_NOT_STARTED
+            self._event("mission_current", 0)
+        if self.mode in (modes.RTL, modes.LAND, modes.TAKEOFF):
+            self._set_mode(modes.HOLD)
+        return MAV_RESULT_ACCEPTED
+
+    def request_mode(self, mode: Mode) -> int:
+        """MAV_CMD_DO_SET_MODE / mode-changing commands; returns a MAV_RESULT."""
+        if not modes.is_supported(mode):
+            return MAV_RESULT_UNSUPPORTED
+        if mode == modes.MISSION:
+            if not self.items:
+                self.text(SEV_CRITICAL, "Mission rejected: no mission uploaded")
+                return MAV_RESULT_DENIED
+            if self.refuse_mission_next > 0:
+                self.refuse_mission_next -= 1
+                self.text(SEV_CRITICAL, "Switching to Mission is currently not available")
+                if self.armed and not self.in_air:
+                    self._refusal_disarm_t_s = self.t_s + 1.0
+                return MAV_RESULT_ACCEPTED  # as PX4: the ack says yes, the mode does not change
+            bad = self._geofence_violation_of_mission()
+            if bad is not None:
+                self.text(SEV_CRITICAL, f"Mission rejected: item {bad} outside the geofence")
+                return MAV_RESULT_DENIED
+            self._set_mode(modes.MISSION)
+            if self.mission_state == MISSION_STATE_COMPLETE and not self.in_air:
+                self.current_seq = 0
+            if self.armed:
+                self._start_mission_flight()
+            return MAV_RESULT_ACCEPTED
+        if mode == modes.TAKEOFF:
+            return self.takeoff(None)
+        if mode == modes.RTL:
+            return self.return_to_launch()
+        if mode == modes.LAND:
+            return self.land()
+        if mode in (modes.HOLD, modes.READY) or mode[0] != modes.MainMode.AUTO:
+            self._enter_hold(mode)
+            return MAV_RESULT_ACCEPTED
+        return MAV_RESULT_UNSUPPORTED
+
+    def takeoff(self, alt_amsl_m: float | None) -> int:
+        if not self.armed:
+            self.text(SEV_CRITICAL, "Takeoff denied: disarmed")
+            return MAV_RESULT_DENIED
+        if alt_amsl_m is not None and math.isfinite(alt_amsl_m):
+            self._takeoff_alt_m = -self.nav_from_wgs84(self.home.lat_deg, self.home.lon_deg, alt_amsl_m)[2]
+        else:
+            self._takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
+        n, e, _ = self.nav_ned_m()
+        self._target = _NavTarget(n, e, -self._takeoff_alt_m, 1.0, None, 0.0)
+        self._set_mode(modes.TAKEOFF)
+        if not self.in_air:
+            self.landed_state = LANDED_TAKEOFF
+        return MAV_RESULT_ACCEPTED
+
+    def return_to_launch(self) -> int:
+        if not self.armed or not self.in_air:
+            self.text(SEV_CRITICAL, "RTL denied: not in air")
+            return MAV_RESULT_DENIED
+        self._set_mode(modes.RTL)
+        self._phase = "climb"
+        n, e, d = self.nav_ned_m()
+        dist = math.hypot(n, e)
+        ret_alt = self.params["RTL_RETURN_ALT"]
+        cone = self.params["RTL_CONE_ANG"]
+        if cone > 0:
+            ret_alt = min(ret_alt, max(self.params["RTL_DESCEND_ALT"], dist / math.tan(math.radians(cone))))
+        self._rtl_alt_m = max(-d, ret_alt)
+        self.text(SEV_INFO, f"RTL: start return at {-d:.0f} m ({self._rtl_alt_m:.0f} m above home)")
+        return MAV_RESULT_ACCEPTED
+
+    def land(self) -> int:
+        if not self.armed or not self.in_air:
+            return MAV_RESULT_DENIED
+        self._set_mode(modes.LAND)
+        n, e, _ = self.nav_ned_m()
+        self._hold_ned = (n, e, 0.0)
+        self._phase = "descend"
+        return MAV_RESULT_ACCEPTED
+
+    def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> int:
+        if not self.armed or not self.in_air:
+            return MAV_RESULT_DENIED
+        n0, e0, d0 = self.nav_ned_m()
+        n, e, d = n0, e0, d0
+        if math.isfinite(lat_deg) and math.isfinite(lon_deg):
+            n, e, _ = self.nav_from_wgs84(lat_deg, lon_deg, self.home.alt_amsl_m)
+        if math.isfinite(alt_amsl_m):
+            d = self.nav_from_wgs84(self.home.lat_deg, self.home.lon_deg, alt_amsl_m)[2]
+        self._set_mode(modes.HOLD)
+        self._hold_ned = (n, e, d)
+        return MAV_RESULT_ACCEPTED
+
+    def change_speed(self, speed_mps: float) -> int:
+        if math.isfinite(speed_mps) and speed_mps > 0:
+            self.cruise_mps = min(speed_mps, self.params["MPC_XY_VEL_MAX"])
+        return MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ mode helpers
+    def _set_mode(self, mode: Mode) -> None:
+        if mode != self.mode:
+            if self.mode == modes.MISSION and self.mission_state == MISSION_STATE_ACTIVE:
+                self.mission_state = MISSION_STATE_PAUSED
+            self.mode = mode
+            self._event("mode", mode)
+            self._event("mission_current", self.current_seq)
+
+    def _enter_hold(self, mode: Mode = modes.HOLD) -> None:
+        self._set_mode(mode)
+        s = self.truth
+        n, e, d = self.nav_ned_m()
+        # stop where braking at the horizontal acceleration limit brings us
+        v = s.speed_h_mps()
+        if v > 0.1:
+            k = v / (2.0 * self.params["MPC_ACC_HOR"])
+            n, e = n + s.vn_mps * k, e + s.ve_mps * k
+        self._hold_ned = (n, e, d)
+
+    def _start_mission_flight(self) -> None:
+        if self.mission_state in (MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE):
+            if self.mission_state == MISSION_STATE_COMPLETE:
+                self.current_seq = 0
+        self.mission_state = MISSION_STATE_ACTIVE
+        self._event("mission_current", self.current_seq)
+        if not self.in_air:
+            self._mission_started_on_ground = True
+            first = self.items[self.current_seq] if self.items else None
+            if first is None or first.command != 22:
+                self._phase = "implicit_takeoff"
+                n, e, _ = self.nav_ned_m()
+                alt = self.params["MIS_TAKEOFF_ALT"]
+                self._target = _NavTarget(n, e, -alt, 1.0, None, 0.0)
+                self.landed_state = LANDED_TAKEOFF
+                return
+        self._enter_item(self.current_seq)
+
+    # ------------------------------------------------------------------ mission items
+    def _item_ned(self, it: MissionItem) -> tuple[float, float, float]:
+        n0, e0, d0 = self.nav_ned_m()
+        if it.frame in GLOBAL_FRAMES and (it.x != 0 or it.y != 0):
+            n, e, _ = self.nav_from_wgs84(it.lat_deg, it.lon_deg, self.home.alt_amsl_m)
+        else:
+            n, e = n0, e0
+        if not math.isfinite(it.z):
+            d = d0
+        elif it.frame in AMSL_FRAMES:
+            d = self.nav_from_wgs84(self.home.lat_deg, self.home.lon_deg, it.z)[2]
+        else:
+            d = -it.z
+        return n, e, d
+
+    def _enter_item(self, seq: int) -> None:
+        self.current_seq = seq
+        self._phase_t_s = self.t_s
+        self._event("mission_current", seq)
+        self._event("item_current", seq)
+        if seq >= len(self.items):
+            return
+        it = self.items[seq]
+        self._phase = "approach"
+        if it.command not in NAV_COMMANDS:
+            self._target = None
+            return
+        n, e, d = self._item_ned(it)
+        acc = it.param2 if it.command == 16 and it.param2 > 0 else self.params["NAV_ACC_RAD"]
+        yaw = None
+        if it.command == 16 and math.isfinite(it.param4):
+            yaw = math.radians(it.param4)
+        hold = 0.0
+        if it.command in (16, 19, 93) and math.isfinite(it.param1):
+            hold = max(0.0, it.param1)
+        elif it.command == 18:
+            hold = 10.0 * max(1.0, it.param1)
+        if it.command == 93:  # NAV_DELAY: wait where we are
+            n, e, d = self._hold_ned_here()
+        if it.command == 22:
+            # climb where we are to the takeoff altitude
+            n0, e0, _ = self.nav_ned_m()
+            n, e = n0, e0
+            acc = 1.0
+        self._target = _NavTarget(n, e, d, acc, yaw, hold, self._end_speed(seq, (n, e, d), hold, yaw))
+
+    def _hold_ned_here(self) -> tuple[float, float, float]:
+        return self.nav_ned_m()
+
+    def _end_speed(
+        self, seq: int, p: tuple[float, float, float], hold: float, yaw: float | None
+    ) -> float:
+        """Speed to pass a waypoint at: 0 with hold/yaw/stop, else a cornering speed."""
+        it = self.items[seq]
+        if it.command != 16 or hold > 0 or yaw is not None:
+            return 0.0
+        nxt = next((j for j in range(seq + 1, len(self.items)) if self.items[j].command in NAV_COMMANDS), None)
+        if nxt is None or self.items[nxt].command != 16:
+            return 0.0
+        # a DO item between two waypoints (gimbal, photo) makes PX4 stop? no: it passes.
+        q = self._item_ned(self.items[nxt])
+        n0, e0, _ = self.nav_ned_m()
+        a = (p[0] - n0, p[1] - e0)
+        b = (q[0] - p[0], q[1] - p[1])
+        na, nb = math.hypot(*a), math.hypot(*b)
+        if na < 0.5 or nb < 0.5:
+            return 0.0
+        cos = (a[0] * b[0] + a[1] * b[1]) / (na * nb)
+        return self.cruise_mps * max(0.0, cos) ** 2
+
+    def _item_reached(self, seq: int) -> None:
+        self._event("item_reached", seq)
+
+    def _advance(self) -> None:
+        nxt = self.current_seq + 1
+        if nxt >= len(self.items):
+            self.mission_state = MISSION_STATE_COMPLETE
+            self._event("mission_current", self.current_seq)
+            self.text(SEV_INFO, "Mission finished, loitering")
+            self._enter_hold()
+            return
+        self._enter_item(nxt)
+
+    def _run_do_item(self, it: MissionItem) -> bool:
+        """Execute a DO/condition item; False while it must wait (CONDITION_DELAY)."""
+        c = it.command
+        if c == 178:
+            self.change_speed(it.param2)
+        elif c == 1000:
+            if math.isfinite(it.param1):
+                self.gimbal_pitch_deg = it.param1
+            if math.isfinite(it.param2):
+                self.gimbal_yaw_deg = it.param2
+            self._event("gimbal", (self.gimbal_pitch_deg, self.gimbal_yaw_deg))
+        elif c == 205:
+            if math.isfinite(it.param1):
+                self.gimbal_pitch_deg = it.param1
+            if math.isfinite(it.param3):
+                self.gimbal_yaw_deg = it.param3
+            self._event("gimbal", (self.gimbal_pitch_deg, self.gimbal_yaw_deg))
+        elif c == 2000:
+            self.start_capture(
+                it.param2 if math.isfinite(it.param2) else 0.0,
+                int(it.param3) if math.isfinite(it.param3) else 1,
+                it.seq,
+            )
+        elif c == 2001:
+            self._interval_capture = None
+        elif c == 203:
+            if it.x == 1:  # param5 (shot) travels in x for MISSION-frame items
+                self._event("capture", it.seq)
+        elif c == 206:
+            self._trig_dist_m = max(0.0, it.param1)
+            self._trig_next_m = self._dist_m
+        elif c == 112:
+            if self.t_s - self._phase_t_s < it.param1:
+                return False
+        elif c == 177:
+            target = int(it.param1) if math.isfinite(it.param1) else 0
+            repeat = int(it.param2) if math.isfinite(it.param2) else 0
+            done = self._jump_counts.get(it.seq, 0)
+            if repeat < 0 or done < repeat:
+                self._jump_counts[it.seq] = done + 1
+                self._item_reached(it.seq)
+                self._enter_item(target)
+                return False
+        return True
+
+    def start_capture(self, interval_s: float, count: int, seq: int) -> None:
+        """IMAGE_START_CAPTURE semantics: count 1 = one image; >1 or 0 = series."""
+        self._event("capture", seq)
+        if count == 1:
+            return
+        if interval_s > 0:
+            left = count - 1 if count > 1 else -1
+            self._interval_capture = (interval_s, left, self.t_s + interval_s)
+
+    def _mission_step(self) -> tuple[_NavTarget | None, float | None]:
+        """Run the mission logic; returns the position target and yaw command."""
+        if self._phase == "implicit_takeoff":
+            tgt = self._target
+            assert tgt is not None
+            if abs(self.nav_ned_m()[2] - tgt.d_m) < self.params["NAV_MC_ALT_RAD"]:
+                self._enter_item(self.current_seq)
+            return tgt, None
+        for _ in range(200):  # DO items run in the same step
+            if self.current_seq >= len(self.items):
+                return None, None
+            it = self.items[self.current_seq]
+            if it.command in NAV_COMMANDS:
+                break
+            if not self._run_do_item(it):
+                if it.command == 177:
+                    continue
+                return self._target_or_hold(), None
+            self._item_reached(it.seq)
+            self._advance()
+            if self.mode != modes.MISSION:
+                return None, None
+        else:
+            return None, None
+        it = self.items[self.current_seq]
+        tgt = self._target
+        if it.command == 20:
+            self._item_reached(it.seq)
+            self.mission_state = MISSION_STATE_COMPLETE
+            self._event("mission_current", it.seq)
+            self.return_to_launch()
+            return None, None
+        if it.command == 21:
+            if self._phase == "approach" and tgt is not None:
+                n, e, _ = self.nav_ned_m()
+                if math.hypot(tgt.n_m - n, tgt.e_m - e) < 1.0:
+                    self._phase = "land"
+                    self.landed_state = LANDED_LANDING
+                return _NavTarget(tgt.n_m, tgt.e_m, self.nav_ned_m()[2], 1.0, None, 0.0), None
+            return None, None  # descent handled in step()
+        if tgt is None:
+            return None, None
+        n, e, d = self.nav_ned_m()
+        dh = math.hypot(tgt.n_m - n, tgt.e_m - e)
+        dv = abs(tgt.d_m - d)
+        yaw_cmd: float | None = None
+        if dh > max(2.0, tgt.acc_radius_m) and it.command != 22:
+            yaw_cmd = math.atan2(tgt.e_m - e, tgt.n_m - n)
+        elif tgt.yaw_rad is not None:
+            yaw_cmd = tgt.yaw_rad
+        if self._phase == "approach":
+            alt_rad = self.params["NAV_MC_ALT_RAD"] if it.command != 22 else max(1.0, self.params["NAV_MC_ALT_RAD"])
+            if dh <= tgt.acc_radius_m and dv <= alt_rad:
+                self._phase = "yaw" if tgt.yaw_rad is not None else "hold"
+                self._phase_t_s = self.t_s
+                if it.command == 22:
+                    self.landed_state = LANDED_IN_AIR
+        if self._phase == "yaw":
+            assert tgt.yaw_rad is not None
+            err = abs(wrap_pi(tgt.yaw_rad - self.truth.yaw_rad))
+            tmt = self.params["MIS_YAW_TMT"]
+            if math.degrees(err) <= self.params["MIS_YAW_ERR"] or (
+                tmt > 0 and self.t_s - self._phase_t_s > tmt
+            ):
+                self._phase = "hold"
+                self._phase_t_s = self.t_s
+        if self._phase == "hold" and it.command != 17:
+            if self.t_s - self._phase_t_s >= tgt.hold_s:
+                self._item_reached(it.seq)
+                self._advance()
+        return tgt, yaw_cmd
+
+    def _target_or_hold(self) -> _NavTarget | None:
+        return self._target
+
+    # ------------------------------------------------------------------ geofence
+    def _geofence_violation_of_mission(self) -> int | None:
+        hmax, vmax = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
+        if hmax <= 0 and vmax <= 0:
+            return None
+        for it in self.items:
+            if it.command not in NAV_COMMANDS or it.command == 20:
+                continue
+            n, e, d = self._item_ned(it)
+            if (hmax > 0 and math.hypot(n, e) > hmax) or (vmax > 0 and -d > vmax):
+                return it.seq
+        return None
+
+    # ------------------------------------------------------------------ step
+    def step(self, dt_s: float) -> None:
+        """Advance the whole vehicle by dt_s simulated seconds."""
+        self.t_s += dt_s
+        self.gps.step(dt_s)
+        self.wind.step(dt_s)
+        if not self.home_set and self.gps_ok:
+            self.home_set = True
+            self.home_ned_m = self.est_ned_m()
+            self._event("home", None)
+            self.text(SEV_INFO, "home set")
+        self._failsafes()
+        v_cmd, yaw_cmd = self._control()
+        s = self.truth
+        n0, e0 = s.n_m, s.e_m
+        lim = Limits(
+            acc_h_mps2=self.params["MPC_ACC_HOR"],
+            acc_up_mps2=self.params["MPC_ACC_UP_MAX"],
+            yaw_rate_radps=math.radians(self.params["MPC_YAWRAUTO_MAX"]),
+        )
+        flying = self.armed and (self.landed_state != LANDED_ON_GROUND or v_cmd[2] < -0.05)
+        step_point_mass(s, dt_s, v_cmd, yaw_cmd, self.wind.velocity_ne_mps(), lim, flying)
+        self._dist_m += math.hypot(s.n_m - n0, s.e_m - e0)
+        self.battery.step(dt_s, self.armed, not s.on_ground, s.speed_h_mps(), self.params["SIM_HOVER_CUR"])
+        self._landing_logic()
+        self._camera_timers()
+
+    def _control(self) -> tuple[tuple[float, float, float], float | None]:
+        if not self.armed:
+            return (0.0, 0.0, 0.0), None
+        tgt: _NavTarget | None = None
+        yaw: float | None = None
+        vz_override: float | None = None
+        m = self.mode
+        if m == modes.MISSION and self.mission_state == MISSION_STATE_ACTIVE:
+            if self.current_seq < len(self.items) and self.items[self.current_seq].command == 21 and self._phase == "land":
+                vz_override = self._land_speed()
+                n, e, _ = self._target_xy_or_here()
+                tgt = _NavTarget(n, e, 0.0, 1.0, None, 0.0)
+            else:
+                tgt, yaw = self._mission_step()
+                if tgt is None and self.mode == modes.MISSION:
+                    self._enter_hold()
+        elif m == modes.MISSION:
+            # armed in mission mode but not active (e.g. finished): hold
+            if self.in_air:
+                self._enter_hold()
+        if self.mode == modes.TAKEOFF:
+            tgt = self._target
+            if tgt is not None and abs(self.nav_ned_m()[2] - tgt.d_m) < 0.5:
+                self.landed_state = LANDED_IN_AIR
+                self._enter_hold()
+                tgt = None
+        if self.mode == modes.RTL:
+            tgt, yaw, vz_override = self._rtl_step()
+        if self.mode == modes.LAND:
+            assert self._hold_ned is not None
+            tgt = _NavTarget(self._hold_ned[0], self._hold_ned[1], 0.0, 1.0, None, 0.0)
+            vz_override = self._land_speed()
+            if self.landed_state == LANDED_ON_GROUND:
+                tgt = None
+            else:
+                self.landed_state = LANDED_LANDING
+        if tgt is None and self.mode not in (modes.MISSION, modes.TAKEOFF, modes.RTL, modes.LAND):
+            if not self.in_air and self.landed_state != LANDED_TAKEOFF:
+                return (0.0, 0.0, 0.0), None
+            if self._hold_ned is None:
+                self._enter_hold(self.mode)
+            assert self._hold_ned is not None
+            tgt = _NavTarget(*self._hold_ned, 1.0, None, 0.0)
+        if tgt is None:
+            return (0.0, 0.0, 0.0), None
+        return self._velocity_to(tgt, vz_override), yaw
+
+    def _target_xy_or_here(self) -> tuple[float, float, float]:
+        if self._target is not None:
+            return self._target.n_m, self._target.e_m, self._target.d_m
+        return self.nav_ned_m()
+
+    def _land_speed(self) -> float:
+        h = -self.nav_ned_m()[2]
+        return self.params["MPC_LAND_SPEED"] if h < self.params["MPC_LAND_ALT2"] else self.params["MPC_Z_V_AUTO_DN"]
+
+    def _velocity_to(self, tgt: _NavTarget, vz_override: float | None) -> tuple[float, float, float]:
+        n, e, d = self.nav_ned_m()
+        dn, de, dd = tgt.n_m - n, tgt.e_m - e, tgt.d_m - d
+        dh = math.hypot(dn, de)
+        acc = 0.7 * self.params["MPC_ACC_HOR"]
+        speed = min(self.cruise_mps, math.sqrt(tgt.end_speed_mps**2 + 2.0 * acc * dh))
+        if tgt.end_speed_mps <= 0.0:
+            speed = min(speed, 1.2 * dh)
+        vn = speed * dn / dh if dh > 1e-6 else 0.0
+        ve = speed * de / dh if dh > 1e-6 else 0.0
+        if vz_override is not None:
+            vd = vz_override
+        else:
+            up = self.params["MPC_TKO_SPEED"] if self.landed_state == LANDED_TAKEOFF else self.params["MPC_Z_V_AUTO_UP"]
+            vd = max(-up, min(self.params["MPC_Z_V_AUTO_DN"], 1.0 * dd))
+        return vn, ve, vd
+
+    def _rtl_step(self) -> tuple[_NavTarget | None, float | None, float | None]:
+        n, e, d = self.nav_ned_m()
+        if self._phase == "climb":
+            if -d >= self._rtl_alt_m - self.params["NAV_MC_ALT_RAD"]:
+                self._phase = "return"
+            return _NavTarget(n, e, -self._rtl_alt_m, 1.0, None, 0.0), None, None
+        if self._phase == "return":
+            dh = math.hypot(n, e)
+            if dh < 1.0 and self.truth.speed_h_mps() < 0.5:
+                self._phase = "descend"
+            yaw = math.atan2(-e, -n) if dh > 3.0 else None
+            return _NavTarget(0.0, 0.0, -self._rtl_alt_m, 1.0, None, 0.0), yaw, None
+        if self._phase == "descend":
+            alt = min(self._rtl_alt_m, self.params["RTL_DESCEND_ALT"])
+            if -d <= alt + self.params["NAV_MC_ALT_RAD"]:
+                self._phase = "land"
+                self._phase_t_s = self.t_s
+            return _NavTarget(0.0, 0.0, -alt, 1.0, None, 0.0), None, None
+        # land
+        if self.t_s - self._phase_t_s < self.params["RTL_LAND_DELAY"]:
+            return _NavTarget(0.0, 0.0, d, 1.0, None, 0.0), None, 0.0
+        if self.landed_state == LANDED_ON_GROUND:
+            return None, None, None
+        self.landed_state = LANDED_LANDING
+        return _NavTarget(0.0, 0.0, 0.0, 1.0, None, 0.0), None, self._land_speed()
+
+    def _landing_logic(self) -> None:
+        s = self.truth
+        if not self.armed:
+            return
+        if s.on_ground and self.landed_state in (LANDED_LANDING, LANDED_IN_AIR):
+            self.landed_state = LANDED_ON_GROUND
+            self._landed_t_s = self.t_s
+            self.text(SEV_INFO, "Landing detected")
+            if self.mode == modes.MISSION and self.current_seq < len(self.items):
+                it = self.items[self.current_seq]
+                if it.command == 21:
+                    self._item_reached(it.seq)
+                    self.mission_state = MISSION_STATE_COMPLETE
+                    self._event("mission_current", it.seq)
+        if not s.on_ground and self.landed_state == LANDED_TAKEOFF and -s.d_m > 0.5:
+            self.text(SEV_INFO, "Takeoff detected")
+            self.landed_state = LANDED_IN_AIR if self.mode != modes.TAKEOFF else LANDED_TAKEOFF
+            if self.mode == modes.MISSION:
+                self.landed_state = LANDED_IN_AIR
+        if self.landed_state == LANDED_ON_GROUND:
+            if self._landed_t_s is not None:
+                if self.t_s - self._landed_t_s >= self.params["COM_DISARM_LAND"]:
+                    self.disarm(reason="landing")
+            elif self._refusal_disarm_t_s is not None and self.t_s >= self._refusal_disarm_t_s:
+                self.disarm(reason="auto preflight disarming")
+            elif (
+                self._armed_ground_t_s is not None
+                and self.t_s - self._armed_ground_t_s >= self.params["COM_DISARM_PRFLT"] > 0
+            ):
+                self.disarm(reason="auto preflight disarming")
+        else:
+            self._armed_ground_t_s = None
+
+    def _camera_timers(self) -> None:
+        ic = self._interval_capture
+        if ic is not None and self.t_s >= ic[2]:
+            interval, left, _ = ic
+            self._event("capture", -1)
+            left = left - 1 if left > 0 else left
+            self._interval_capture = None if left == 0 else (interval, left, self.t_s + interval)
+        if self._trig_dist_m > 0 and self._dist_m >= self._trig_next_m + self._trig_dist_m:
+            self._trig_next_m = self._dist_m
+            self._event("capture", -1)
+
+    def _failsafes(self) -> None:
+        p = self.params
+        r = self.battery.remaining
+        if self.armed and self.in_air:
+            act = int(p["COM_LOW_BAT_ACT"])
+            if r < p["BAT_EMERGEN_THR"] and self._bat_warned < 3:
+                self._bat_warned = 3
+                self.text(SEV_EMERGENCY, "Emergency battery level! Landing")
+                if act in (2, 3) and self.mode != modes.LAND:
+                    self.land()
+            elif r < p["BAT_CRIT_THR"] and self._bat_warned < 2:
+                self._bat_warned = 2
+                if act == 3:
+                    self.text(SEV_CRITICAL, "Critical battery level! Executing RTL")
+                    if self.mode != modes.RTL:
+                        self.return_to_launch()
+                elif act == 2:
+                    self.text(SEV_CRITICAL, "Critical battery level! Landing")
+                    self.land()
+                else:
+                    self.text(SEV_CRITICAL, "Critical battery level!")
+            elif r < p["BAT_LOW_THR"] and self._bat_warned < 1:
+                self._bat_warned = 1
+                self.text(SEV_WARNING, "Low battery level! Return advised")
+        # data link loss
+        if self.link_lost:
+            if self._link_lost_since is None:
+                self._link_lost_since = self.t_s
+            act = int(p["NAV_DLL_ACT"])
+            if (
+                act > 0
+                and not self._dll_done
+                and self.armed
+                and self.in_air
+                and self.t_s - self._link_lost_since >= p["COM_DL_LOSS_T"]
+            ):
+                self._dll_done = True
+                self.text(SEV_CRITICAL, "Connection to ground station lost")
+                if act == 1:
+                    self._enter_hold()
+                elif act == 2:
+                    self.return_to_launch()
+                elif act == 3:
+                    self.land()
+        else:
+            self._link_lost_since = None
+        # geofence
+        hmax, vmax = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
+        if (hmax > 0 or vmax > 0) and self.armed and self.in_air:
+            n, e, d = self.nav_ned_m()
+            breach = (hmax > 0 and math.hypot(n, e) > hmax) or (vmax > 0 and -d > vmax)
+            if breach and not self._gf_breached:
+                self.text(SEV_CRITICAL, "Geofence violation")
+                act = int(p["GF_ACTION"])
+                if act == 2:
+                    self._enter_hold()
+                elif act == 3:
+                    self.return_to_launch()
+                elif act == 5:
+                    self.land()
+            self._gf_breached = breach

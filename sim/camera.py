@@ -1,0 +1,330 @@
+"""A MAVLink camera (component 100): the built-in vehicle's camera, and a stand-alone camera
+for PX4 SITL (whose SIH model has none).
+
+It announces itself with a MAV_TYPE_CAMERA heartbeat, answers the requests MAVSDK's camera
+plugin makes (CAMERA_INFORMATION, CAMERA_SETTINGS, STORAGE_INFORMATION, CAMERA_CAPTURE_STATUS),
+and answers MAV_CMD_IMAGE_START_CAPTURE / DO_DIGICAM_CONTROL with COMMAND_ACK and one
+CAMERA_IMAGE_CAPTURED per image, stamped with the position the vehicle reports at that moment
+(the navigation estimate, as a real camera geotagging from the autopilot would).
+
+`run_px4_camera(port)` serves PX4's camera link: PX4 SITL instance i sends its onboard-payload
+link to UDP 14030+i, from which the camera learns PX4's position (GLOBAL_POSITION_INT,
+ATTITUDE) and receives the capture commands PX4 forwards from missions.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+log = logging.getLogger(__name__)
+
+CAMERA_COMPONENT_ID = 100
+MAV_TYPE_CAMERA = 30
+MAV_AUTOPILOT_INVALID = 8
+CAMERA_CAP_FLAGS_CAPTURE_IMAGE = 2
+
+
+@dataclass(frozen=True)
+class CapturePose:
+    """Where the camera is at a capture: reported position, and truth when simulated."""
+
+    time_boot_ms: int
+    time_utc_us: int
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    alt_rel_m: float
+    q_wxyz: tuple[float, float, float, float]  # camera orientation, NED
+    true_lat_deg: float | None = None
+    true_lon_deg: float | None = None
+    true_alt_amsl_m: float | None = None
+    gimbal_pitch_deg: float = 0.0
+    heading_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class CaptureRecord:
+    """One capture attempt, for tests and reports."""
+
+    image_index: int
+    seq: int  # mission item seq of the capture item, -1 for a command or interval capture
+    t_s: float  # simulated time (or wall time for the PX4 camera)
+    success: bool
+    reported: bool  # a CAMERA_IMAGE_CAPTURED was sent
+    pose: CapturePose
+
+
+def q_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """ZYX Euler angles -> quaternion (w, x, y, z)."""
+    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
+    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+class MavlinkCamera:
+    """Camera protocol logic; `send` transmits messages encoded with `mav` (component 100)."""
+
+    def __init__(
+        self,
+        mav: mavlink.MAVLink,
+        send: Callable[[Any], None],
+        pose: Callable[[], CapturePose | None],
+        now_s: Callable[[], float],
+    ) -> None:
+        self._mav = mav
+        self._send = send
+        self._pose = pose
+        self._now_s = now_s
+        self.image_index = 0
+        self.records: list[CaptureRecord] = []
+        self.fail_next = 0  # captures that silently produce nothing
+        self.error_next = 0  # captures reported with capture_result 0
+        self.enabled = True
+
+    def heartbeat(self) -> None:
+        self._send(self._mav.heartbeat_encode(MAV_TYPE_CAMERA, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+
+    def capture(self, seq: int = -1) -> CaptureRecord | None:
+        """Take one image now; sends CAMERA_IMAGE_CAPTURED unless a fault swallows it."""
+        pose = self._pose()
+        if pose is None:
+            log.warning("capture without a vehicle position: ignored")
+            return None
+        index = self.image_index
+        self.image_index += 1
+        success, reported = True, True
+        if not self.enabled or self.fail_next > 0:
+            self.fail_next = max(0, self.fail_next - 1)
+            success, reported = False, False
+        elif self.error_next > 0:
+            self.error_next -= 1
+            success = False
+        if reported:
+            self._send(
+                self._mav.camera_image_captured_encode(
+                    pose.time_boot_ms,
+                    pose.time_utc_us,
+                    0,
+                    round(pose.lat_deg * 1e7),
+                    round(pose.lon_deg * 1e7),
+                    round(pose.alt_amsl_m * 1000),
+                    round(pose.alt_rel_m * 1000),
+                    list(pose.q_wxyz),
+                    index,
+                    1 if success else 0,
+                    f"img_{index:05d}.jpg".encode() if success else b"",
+                )
+            )
+        rec = CaptureRecord(index, seq, self._now_s(), success, reported, pose)
+        self.records.append(rec)
+        return rec
+
+    def handle(self, msg: Any) -> bool:
+        """COMMAND_LONG/COMMAND_INT addressed to the camera; False if not for us."""
+        t = msg.get_type()
+        if t not in ("COMMAND_LONG", "COMMAND_INT"):
+            return False
+        if msg.target_component != CAMERA_COMPONENT_ID:
+            return False
+        cmd = msg.command
+        result = mavlink.MAV_RESULT_ACCEPTED
+        after: Callable[[], None] | None = None
+        p5 = msg.param5 if t == "COMMAND_LONG" else float(msg.x)
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            after = self._requested(int(msg.param1) if math.isfinite(msg.param1) else -1)
+            if after is None:
+                result = mavlink.MAV_RESULT_UNSUPPORTED
+        elif cmd == 521:  # REQUEST_CAMERA_INFORMATION (deprecated)
+            after = self._camera_information
+        elif cmd == 522:
+            after = self._camera_settings
+        elif cmd == 525:
+            after = self._storage_information
+        elif cmd == 527:
+            after = self._capture_status
+        elif cmd == mavlink.MAV_CMD_IMAGE_START_CAPTURE:
+            count = int(msg.param3) if math.isfinite(msg.param3) else 1
+            n = 1 if count <= 1 else count
+            after = lambda: [self.capture(-1) for _ in range(n)] and None  # noqa: E731
+        elif cmd == mavlink.MAV_CMD_IMAGE_STOP_CAPTURE:
+            pass
+        elif cmd == mavlink.MAV_CMD_DO_DIGICAM_CONTROL:
+            if math.isfinite(p5) and round(p5) == 1:
+                after = lambda: self.capture(-1) and None  # noqa: E731
+        elif cmd in (mavlink.MAV_CMD_SET_CAMERA_MODE, 531, 532, 511, 2004, 2005):
+            pass
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self._send(
+            self._mav.command_ack_encode(
+                cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
+        if after is not None:
+            after()
+        return True
+
+    def _requested(self, msg_id: int) -> Callable[[], None] | None:
+        return {
+            259: self._camera_information,
+            260: self._camera_settings,
+            261: self._storage_information,
+            262: self._capture_status,
+            0: self.heartbeat,
+        }.get(msg_id)
+
+    def _boot_ms(self) -> int:
+        return int(self._now_s() * 1000) & 0xFFFFFFFF
+
+    def _camera_information(self) -> None:
+        self._send(
+            self._mav.camera_information_encode(
+                self._boot_ms(),
+                b"pnd-fly".ljust(32, b"\0"),
+                b"sim camera".ljust(32, b"\0"),
+                1,
+                8.8,
+                13.2,
+                8.8,
+                5472,
+                3648,
+                0,
+                CAMERA_CAP_FLAGS_CAPTURE_IMAGE,
+                0,
+                b"",
+                0,
+                0,
+            )
+        )
+
+    def _camera_settings(self) -> None:
+        self._send(self._mav.camera_settings_encode(self._boot_ms(), 0, float("nan"), float("nan")))
+
+    def _storage_information(self) -> None:
+        self._send(
+            self._mav.storage_information_encode(
+                self._boot_ms(), 1, 1, 2, 64000.0, 1000.0, 63000.0, 90.0, 90.0, 0, b"", 0
+            )
+        )
+
+    def _capture_status(self) -> None:
+        self._send(
+            self._mav.camera_capture_status_encode(
+                self._boot_ms(), 0, 0, 0.0, 0, 63000.0, self.image_index
+            )
+        )
+
+
+class _Px4CameraProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: Px4Camera) -> None:
+        self._owner = owner
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self._owner._received(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        log.debug("camera link error: %s", exc)
+
+
+class Px4Camera:
+    """Stand-alone camera listening on PX4's camera link (UDP `port`, default 14030)."""
+
+    def __init__(self, port: int = 14030, system_id: int = 1) -> None:
+        self.port = port
+        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=CAMERA_COMPONENT_ID)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._transport: asyncio.DatagramTransport | None = None
+        self._peer: tuple[str, int] | None = None
+        self._t0 = time.monotonic()
+        self._gpi: Any = None
+        self._att: Any = None
+        self.camera = MavlinkCamera(self._mav, self._send, self._pose, self._now_s)
+        self._task: asyncio.Task[None] | None = None
+
+    def _now_s(self) -> float:
+        return time.monotonic() - self._t0
+
+    def _send(self, msg: Any) -> None:
+        if self._transport is not None and self._peer is not None:
+            self._transport.sendto(msg.pack(self._mav), self._peer)
+
+    def _pose(self) -> CapturePose | None:
+        g = self._gpi
+        if g is None:
+            return None
+        yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
+        if self._att is not None:
+            yaw = self._att.yaw
+        return CapturePose(
+            time_boot_ms=g.time_boot_ms,
+            time_utc_us=int(time.time() * 1e6),
+            lat_deg=g.lat * 1e-7,
+            lon_deg=g.lon * 1e-7,
+            alt_amsl_m=g.alt / 1000.0,
+            alt_rel_m=g.relative_alt / 1000.0,
+            q_wxyz=q_from_euler(0.0, 0.0, yaw),
+            heading_deg=math.degrees(yaw) % 360.0,
+        )
+
+    def _received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self._peer = addr
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a garbled datagram must not stop the camera
+            return
+        for msg in msgs:
+            t = msg.get_type()
+            if t == "GLOBAL_POSITION_INT":
+                self._gpi = msg
+            elif t == "ATTITUDE":
+                self._att = msg
+            elif t in ("COMMAND_LONG", "COMMAND_INT"):
+                self.camera.handle(msg)
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Px4CameraProtocol(self), local_addr=("127.0.0.1", self.port)
+        )
+        self._transport = transport
+        self._task = asyncio.create_task(self._heartbeats())
+
+    async def _heartbeats(self) -> None:
+        while True:
+            self.camera.heartbeat()
+            await asyncio.sleep(1.0)
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+
+async def run_px4_camera(port: int = 14030, stop: asyncio.Event | None = None) -> None:
+    """Serve PX4's camera link until `stop` is set (or forever)."""
+    cam = Px4Camera(port)
+    await cam.start()
+    try:
+        await (stop or asyncio.Event()).wait()
+    finally:
+        await cam.stop()

@@ -1,0 +1,173 @@
+"""Launcher for a real PX4 SITL (headless, SIH quadrotor, no Gazebo), for users who have a
+PX4-Autopilot build (`make px4_sitl_default` done in DIR).
+
+PX4 instance i sends its API link to UDP 14540+i, its ground-station link to 14550 and its
+camera link to 14030+i; home comes from PX4_HOME_LAT/LON/ALT, the speed factor from
+PX4_SIM_SPEED_FACTOR, parameters from PX4_PARAM_<NAME>. SIH has no camera, so the launcher
+also serves a MAVLink camera on 14030+i (`pnd_fly.sim.camera.Px4Camera`) and boots PX4 with
+TRIG_MODE=4 / TRIG_INTERFACE=3 so that mission photo items reach it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import re
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pnd_fly.errors import InputError, VehicleError
+
+log = logging.getLogger(__name__)
+
+READY_PATTERNS = (re.compile(r"Ready for takeoff"), re.compile(r"home set", re.IGNORECASE))
+
+
+@dataclass(frozen=True)
+class Px4Config:
+    px4_dir: Path  # PX4-Autopilot checkout with build/px4_sitl_default
+    home: tuple[float, float, float]  # lat_deg, lon_deg, alt_amsl_m
+    speed: float = 1.0
+    instance: int = 0
+    params: Mapping[str, float] = field(default_factory=dict)
+    model: str = "sihsim_quadx"
+    autostart: int = 10040
+    fresh_params: bool = True  # delete parameters.bson so that boot parameters apply
+
+    @property
+    def build_dir(self) -> Path:
+        return self.px4_dir / "build" / "px4_sitl_default"
+
+    @property
+    def api_port(self) -> int:
+        return 14540 + self.instance
+
+    @property
+    def camera_port(self) -> int:
+        return 14030 + self.instance
+
+
+def check_px4_dir(px4_dir: Path) -> Path:
+    """Path of the px4 binary; InputError if DIR is not a built PX4-Autopilot checkout."""
+    binary = px4_dir / "build" / "px4_sitl_default" / "bin" / "px4"
+    if not binary.is_file():
+        raise InputError(
+            "no PX4 SITL build here (expected build/px4_sitl_default/bin/px4; run "
+            "'make px4_sitl_default' in the PX4-Autopilot checkout)",
+            px4_dir,
+        )
+    return binary
+
+
+class Px4Sitl:
+    """A running PX4 SITL process: `start()`, `wait_ready()`, `stop()` (or use `with`)."""
+
+    def __init__(self, config: Px4Config) -> None:
+        self.config = config
+        self._proc: subprocess.Popen[str] | None = None
+        self._ready = threading.Event()
+        self._lines: list[str] = []
+        self._reader: threading.Thread | None = None
+
+    def environment(self) -> dict[str, str]:
+        c = self.config
+        env = dict(os.environ)
+        lat, lon, alt = c.home
+        env.update(
+            {
+                "PX4_SIM_MODEL": c.model,
+                "PX4_SIMULATOR": "sihsim",
+                "PX4_SYS_AUTOSTART": str(c.autostart),
+                "PX4_HOME_LAT": f"{lat:.8f}",
+                "PX4_HOME_LON": f"{lon:.8f}",
+                "PX4_HOME_ALT": f"{alt:.2f}",
+                "PX4_SIM_SPEED_FACTOR": f"{c.speed:g}",
+                "HEADLESS": "1",
+            }
+        )
+        params = {"TRIG_MODE": 4, "TRIG_INTERFACE": 3, **dict(c.params)}
+        for name, value in params.items():
+            env[f"PX4_PARAM_{name}"] = f"{value:g}"
+        return env
+
+    def start(self) -> None:
+        c = self.config
+        binary = check_px4_dir(c.px4_dir)
+        rootfs = c.build_dir / "rootfs" / str(c.instance)
+        rootfs.mkdir(parents=True, exist_ok=True)
+        if c.fresh_params:
+            for name in ("parameters.bson", "parameters_backup.bson"):
+                with contextlib.suppress(FileNotFoundError):
+                    (rootfs / name).unlink()
+        etc = c.build_dir / "etc"
+        cmd = [str(binary), "-d", "-i", str(c.instance), "-w", str(rootfs), str(etc)]
+        log.info("starting PX4 SITL: %s", " ".join(cmd))
+        self._proc = subprocess.Popen(
+            cmd,
+            cwd=rootfs,
+            env=self.environment(),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self._proc is not None and self._proc.stdout is not None
+        for line in self._proc.stdout:
+            line = line.rstrip()
+            self._lines.append(line)
+            log.debug("px4: %s", line)
+            if any(p.search(line) for p in READY_PATTERNS):
+                self._ready.set()
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        """Wait until PX4 reports home set / ready for takeoff; VehicleError otherwise."""
+        deadline = time.monotonic() + timeout_s
+        while not self._ready.wait(0.2):
+            if self._proc is None or self._proc.poll() is not None:
+                tail = "\n".join(self._lines[-15:])
+                raise VehicleError(f"PX4 SITL exited during boot:\n{tail}")
+            if time.monotonic() > deadline:
+                raise VehicleError(f"PX4 SITL not ready within {timeout_s} s")
+
+    @property
+    def output(self) -> list[str]:
+        return list(self._lines)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        p = self._proc
+        if p is None or p.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGINT)
+        try:
+            p.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(5.0)
+
+    def __enter__(self) -> Px4Sitl:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def px4_dir_from_env() -> Path | None:
+    """PND_FLY_PX4_DIR, if set (used by tests marked px4)."""
+    d = os.environ.get("PND_FLY_PX4_DIR")
+    return Path(d) if d else None
+
+

@@ -1,0 +1,811 @@
+"""The built-in simulated vehicle: a MAVLink 2 endpoint that behaves like PX4 SITL.
+
+Like PX4, it sends its API link to UDP gcs_host:gcs_port (14540) from its own port, and
+answers whoever talks back. Component 1 is the autopilot (HEARTBEAT as a PX4 quadrotor,
+telemetry, parameters, missions, commands), component 100 the camera. The physics run in
+fixed simulated steps, `speed` times faster than the wall clock; telemetry rates are given in
+simulated time and clamped so the client still gets >= 5 Hz of position on the wall clock.
+
+Use in tests::
+
+    async with SimVehicle(SimConfig(gcs_port=port, speed=20, seed=1)) as sim:
+        ...  # a MAVSDK client on udpin://0.0.0.0:port flies it
+        sim.truth  # (n, 4): t_s, lat_deg, lon_deg, alt_amsl_m (ground truth)
+
+or `sim = start_sim_thread(config)` ... `sim.stop()` to run it in a background thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from pnd_fly.errors import VehicleError
+from pnd_fly.sim import modes
+from pnd_fly.sim.autopilot import (
+    LANDED_ON_GROUND,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_UNSUPPORTED,
+    MISSION_STATE_NO_MISSION,
+    SEV_CRITICAL,
+    SEV_INFO,
+    Autopilot,
+)
+from pnd_fly.sim.camera import CAMERA_COMPONENT_ID, CapturePose, CaptureRecord, MavlinkCamera, q_from_euler
+from pnd_fly.sim.config import SimConfig
+from pnd_fly.sim.dynamics import Battery, Wind, WindParams
+from pnd_fly.sim.faults import Faults, TimedFault
+from pnd_fly.sim.frames import HomeFrame
+from pnd_fly.sim.gps import GpsErrorModel
+from pnd_fly.sim.mission_protocol import MissionItem, MissionServer
+from pnd_fly.sim.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, ParamStore, decode_value, encode_value
+
+log = logging.getLogger(__name__)
+
+MAV_TYPE_QUADROTOR = 2
+MAV_AUTOPILOT_PX4 = 12
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_BOOT = 3, 4, 1
+
+# SYS_STATUS sensor bits
+_S_GYRO, _S_ACC, _S_MAG, _S_BARO, _S_GPS = 1, 2, 4, 8, 32
+_S_RATE, _S_ATT, _S_YAW, _S_Z, _S_XY, _S_MOTOR = 1024, 2048, 4096, 8192, 16384, 32768
+_S_AHRS, _S_BATTERY, _S_PREARM = 0x200000, 0x2000000, 0x10000000
+_SENSORS_PRESENT = (
+    _S_GYRO | _S_ACC | _S_MAG | _S_BARO | _S_GPS | _S_RATE | _S_ATT | _S_YAW | _S_Z | _S_XY
+    | _S_MOTOR | _S_AHRS | _S_BATTERY | _S_PREARM
+)  # fmt: skip
+
+# MAV_PROTOCOL_CAPABILITY: MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT,
+# PARAM_ENCODE_BYTEWISE, SET_POSITION_TARGET_*, MAVLINK2, MISSION_FENCE, MISSION_RALLY
+_CAPABILITIES = 1 | 2 | 4 | 8 | 16 | 128 | 256 | 8192 | 16384 | 32768
+_PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 official
+_UTC_EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: deterministic time_utc
+
+# streams: name -> (simulated Hz, min wall Hz, max wall Hz or None = telemetry_max_hz)
+_STREAMS: dict[str, tuple[float, float, float | None]] = {
+    "heartbeat": (1.0, 1.0, 4.0),
+    "sys_status": (1.0, 1.0, 4.0),
+    "battery": (0.5, 1.0, 2.0),
+    "home": (0.5, 0.5, 2.0),
+    "ext_state": (1.0, 1.0, 5.0),
+    "mission_current": (1.0, 1.0, 5.0),
+    "gps_raw": (5.0, 2.0, 10.0),
+    "position": (10.0, 5.0, None),
+    "attitude": (10.0, 5.0, None),
+    "sim_state": (10.0, 5.0, None),
+    "vfr_hud": (4.0, 2.0, 5.0),
+}
+
+
+def _i(value: float, default: int = 0) -> int:
+    """Command parameter as int; NaN (MAVSDK's "unused") -> default."""
+    return int(round(value)) if math.isfinite(value) else default
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: SimVehicle) -> None:
+        self._owner = owner
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self._owner._received(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        pass  # ICMP port unreachable while no ground station listens: normal
+
+
+class SimVehicle:
+    """A simulated PX4 quadrotor with a camera; runs as tasks of the current event loop."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        faults = config.parsed_faults()
+        self.faults = faults
+        rng = np.random.default_rng(config.seed)
+        self.home = HomeFrame(*config.home)
+        self.params = ParamStore(config.params)
+        self.gps = GpsErrorModel(rng, enabled=config.gps_error)
+        wind = Wind(WindParams(config.wind_ne_mps, config.gust_sigma_mps), rng)
+        p = self.params
+        battery = Battery(p["BAT1_CAPACITY"], int(p["BAT1_N_CELLS"]), p["BAT1_V_CHARGED"], p["BAT1_V_EMPTY"])
+        self.ap = Autopilot(self.params, self.home, self.gps, wind, battery)
+        self.ap.refuse_mission_next = faults.mission_refusal
+        self._mav = mavlink.MAVLink(None, srcSystem=config.system_id, srcComponent=1)
+        self._mav_cam = mavlink.MAVLink(None, srcSystem=config.system_id, srcComponent=CAMERA_COMPONENT_ID)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.mission = MissionServer(self._mav, self._send, self._on_mission_changed)
+        self.mission.reject_next = faults.reject_upload
+        self.mission.timeout_next = faults.upload_timeout
+        self.camera = MavlinkCamera(
+            self._mav_cam, self._send_cam, self._capture_pose, lambda: self.ap.t_s
+        )
+        self.camera.fail_next = faults.camera_fail
+        self.camera.error_next = faults.camera_error
+        self.camera.enabled = config.camera
+        self._pending: list[TimedFault] = list(faults.timed)
+        self._active: list[tuple[TimedFault, float]] = []  # (fault, end t_s)
+        self._link_down_until_t_s = -1.0
+        self._gps_degraded_until_t_s = -1.0
+        self._transport: asyncio.DatagramTransport | None = None
+        self._peer: tuple[str, int] = (config.gcs_host, config.gcs_port)
+        self._task: asyncio.Task[None] | None = None
+        self._truth: list[tuple[float, float, float, float]] = []
+        self._next_truth_t_s = 0.0
+        self._next_emit: dict[str, float] = {}
+        self._trigger_seq = 0
+        self._wall0 = 0.0
+        self._stopped = asyncio.Event()
+        self.messages_in = 0
+        self.messages_out = 0
+        self.statustexts: list[tuple[float, int, str]] = []
+        self.reached: list[int] = []
+        self.gcs_seen = False
+
+    # ------------------------------------------------------------------ lifecycle
+    async def __aenter__(self) -> SimVehicle:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _Protocol(self), local_addr=("127.0.0.1", self.config.local_port)
+        )
+        self._transport = transport
+        self._wall0 = time.monotonic()
+        self._task = asyncio.create_task(self._run(), name="sim-vehicle")
+        log.info(
+            "simulated vehicle sending to %s:%d from %s, speed %gx",
+            *self._peer,
+            transport.get_extra_info("sockname"),
+            self.config.speed,
+        )
+
+    async def stop(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+    @property
+    def local_port(self) -> int:
+        assert self._transport is not None
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    # ------------------------------------------------------------------ public state
+    @property
+    def t_s(self) -> float:
+        """Simulated seconds since boot."""
+        return self.ap.t_s
+
+    @property
+    def truth(self) -> np.ndarray:
+        """(n, 4) ground truth: t_s, lat_deg, lon_deg, alt_amsl_m, every truth_interval_s."""
+        if not self._truth:
+            return np.zeros((0, 4))
+        return np.array(self._truth, dtype=float)
+
+    @property
+    def captures(self) -> list[CaptureRecord]:
+        return list(self.camera.records)
+
+    def true_position(self) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, alt_amsl_m) of the vehicle now (truth)."""
+        s = self.ap.truth
+        return self.home.wgs84_from_ned(s.n_m, s.e_m, s.d_m)
+
+    def estimated_position(self) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, alt_amsl_m) the vehicle reports (GPS estimate)."""
+        return self.home.wgs84_from_ned(*self.ap.est_ned_m())
+
+    def reported_home(self) -> tuple[float, float, float]:
+        """(lat_deg, lon_deg, alt_amsl_m) of HOME_POSITION: the estimate when home was set."""
+        return self.home.wgs84_from_ned(*self.ap.home_ned_m)
+
+    @property
+    def link_down(self) -> bool:
+        return self.ap.t_s < self._link_down_until_t_s
+
+    async def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> None:
+        """Wait (wall clock) until predicate() holds; VehicleError on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise VehicleError(f"simulator: condition not met within {timeout_s} s")
+            await asyncio.sleep(0.01)
+
+    # ------------------------------------------------------------------ fault API
+    def link_loss(self, duration_s: float) -> None:
+        """Drop all traffic, both ways, for duration_s simulated seconds from now."""
+        self._link_down_until_t_s = self.ap.t_s + duration_s
+        log.info("fault: link loss for %g s", duration_s)
+
+    def degrade_gps(self, duration_s: float) -> None:
+        self._gps_degraded_until_t_s = self.ap.t_s + duration_s
+        self.gps.degraded = True
+        self.ap.text(SEV_CRITICAL, "GPS degraded: position accuracy low")
+
+    def battery_low(self) -> None:
+        """Battery drops to just below BAT_CRIT_THR (the low-battery failsafe follows)."""
+        self.ap.battery.set_remaining(self.params["BAT_CRIT_THR"] - 0.005)
+
+    def reject_uploads(self, k: int = 1) -> None:
+        self.mission.reject_next += k
+
+    def time_out_uploads(self, k: int = 1) -> None:
+        self.mission.timeout_next += k
+
+    def fail_captures(self, k: int = 1, report_failure: bool = False) -> None:
+        """The next k captures produce nothing (or, with report_failure, capture_result 0)."""
+        if report_failure:
+            self.camera.error_next += k
+        else:
+            self.camera.fail_next += k
+
+    def refuse_mission(self, k: int = 1) -> None:
+        self.ap.refuse_mission_next += k
+
+    def inject(self, faults: Faults | str) -> None:
+        """Add faults (object or spec) to the running vehicle."""
+        f = faults if isinstance(faults, Faults) else Faults.parse(faults)
+        self._pending.extend(f.timed)
+        self.reject_uploads(f.reject_upload) if f.reject_upload else None
+        self.time_out_uploads(f.upload_timeout) if f.upload_timeout else None
+        self.camera.fail_next += f.camera_fail
+        self.camera.error_next += f.camera_error
+        self.ap.refuse_mission_next += f.mission_refusal
+
+    def _timed_faults(self) -> None:
+        ap = self.ap
+        for f in list(self._pending):
+            tr = f.trigger
+            fire = (
+                tr.after_arm_s is not None
+                and ap.first_arm_t_s is not None
+                and ap.t_s >= ap.first_arm_t_s + tr.after_arm_s
+            ) or (
+                tr.item_seq is not None
+                and ap.mission_state == 3
+                and ap.current_seq >= tr.item_seq
+            )
+            if not fire:
+                continue
+            self._pending.remove(f)
+            if f.kind == "link_loss":
+                self.link_loss(f.duration_s)
+            elif f.kind == "gps_degrade":
+                self.degrade_gps(f.duration_s)
+            elif f.kind == "battery_low":
+                self.battery_low()
+        if self.gps.degraded and ap.t_s >= self._gps_degraded_until_t_s:
+            self.gps.degraded = False
+            ap.text(SEV_INFO, "GPS recovered")
+        ap.link_lost = self.link_down
+
+    # ------------------------------------------------------------------ main loop
+    async def _run(self) -> None:
+        cfg = self.config
+        dt = cfg.physics_dt_s
+        try:
+            while True:
+                now = time.monotonic()
+                target_t = (now - self._wall0) * cfg.speed
+                n = 0
+                while self.ap.t_s + dt <= target_t and n < 4000:
+                    self.ap.step(dt)
+                    self._timed_faults()
+                    self._drain_events()
+                    if self.ap.t_s >= self._next_truth_t_s:
+                        self._truth.append((self.ap.t_s, *self.true_position()))
+                        self._next_truth_t_s += cfg.truth_interval_s
+                    n += 1
+                if n >= 4000:  # the host is too slow: let simulated time slip
+                    self._wall0 = now - self.ap.t_s / cfg.speed
+                self.mission.poll(now)
+                self._telemetry(now)
+                await asyncio.sleep(0.004)
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.exception("simulator loop crashed")
+            raise
+
+    def _drain_events(self) -> None:
+        ap = self.ap
+        events, ap.events = ap.events, []
+        for kind, data in events:
+            if kind == "statustext":
+                sev, text = data
+                self.statustexts.append((ap.t_s, sev, text))
+                self._send(self._mav.statustext_encode(sev, text.encode()[:50], 0, 0))
+            elif kind == "mission_current":
+                self._send_mission_current()
+            elif kind == "item_reached":
+                self.reached.append(data)
+                self._send(self._mav.mission_item_reached_encode(data))
+            elif kind == "capture":
+                self._trigger(data)
+            elif kind == "home":
+                self._send_home()
+            elif kind in ("mode", "armed"):
+                self._send_heartbeat()
+
+    def _trigger(self, seq: int) -> None:
+        if self.params["TRIG_MODE"] <= 0:
+            # PX4 without a trigger mode forwards DO_DIGICAM_CONTROL to the camera and
+            # reports nothing; our camera then answers as a MAVLink camera would.
+            pass
+        self._send(self._mav.camera_trigger_encode(int(self.ap.t_s * 1e6), self._trigger_seq))
+        self._trigger_seq += 1
+        self.camera.capture(seq)
+
+    def _capture_pose(self) -> CapturePose:
+        ap = self.ap
+        lat, lon, alt = self.estimated_position()
+        tlat, tlon, talt = self.true_position()
+        yaw = ap.truth.yaw_rad + math.radians(ap.gimbal_yaw_deg)
+        return CapturePose(
+            time_boot_ms=int(ap.t_s * 1000),
+            time_utc_us=_UTC_EPOCH_US + int(ap.t_s * 1e6),
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
+            alt_rel_m=-ap.nav_ned_m()[2],
+            q_wxyz=q_from_euler(0.0, math.radians(ap.gimbal_pitch_deg), yaw),
+            true_lat_deg=tlat,
+            true_lon_deg=tlon,
+            true_alt_amsl_m=talt,
+            gimbal_pitch_deg=ap.gimbal_pitch_deg,
+            heading_deg=math.degrees(yaw) % 360.0,
+        )
+
+    def _on_mission_changed(self, mission_type: int, items: tuple[MissionItem, ...]) -> None:
+        if mission_type == 0:
+            self.ap.set_mission(items)
+            self._drain_events()
+
+    # ------------------------------------------------------------------ link
+    def _send(self, msg: Any, mav: mavlink.MAVLink | None = None) -> None:
+        """Pack with `mav` (the component's encoder; default the autopilot's) and send."""
+        if self._transport is None:
+            return
+        if self.link_down:
+            return
+        buf = msg.pack(mav or self._mav)
+        self._transport.sendto(buf, self._peer)
+        self.messages_out += 1
+
+    def _send_cam(self, msg: Any) -> None:
+        self._send(msg, self._mav_cam)
+
+    def _received(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.link_down:
+            return
+        try:
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - garbage on the link must not stop the vehicle
+            return
+        now = time.monotonic()
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.messages_in += 1
+            if addr != self._peer:
+                log.info("ground station at %s:%d", *addr)
+                self._peer = addr
+            self.gcs_seen = True
+            try:
+                self._handle(msg, now)
+            except Exception:
+                log.exception("error handling %s", msg.get_type())
+
+    def _handle(self, msg: Any, now: float) -> None:
+        t = msg.get_type()
+        target_sys = getattr(msg, "target_system", None)
+        if target_sys not in (None, 0, self.config.system_id):
+            return
+        if t in ("HEARTBEAT", "SYSTEM_TIME", "REQUEST_DATA_STREAM"):
+            return
+        if t.startswith("MISSION_") and t != "MISSION_SET_CURRENT":
+            if getattr(msg, "target_component", 1) in (0, 1):
+                self.mission.handle(msg, now)
+            return
+        if t == "MISSION_SET_CURRENT":
+            self.ap.set_current(msg.seq)
+            self._drain_events()
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            if msg.target_component == CAMERA_COMPONENT_ID:
+                if self.config.camera:
+                    self.camera.handle(msg)
+                return
+            if msg.target_component in (0, 1):
+                self._command(msg)
+            return
+        if t.startswith("PARAM_"):
+            if getattr(msg, "target_component", 1) in (0, 1):
+                self._param(msg)
+            return
+        if t == "TIMESYNC" and msg.tc1 == 0:
+            self._send(self._mav.timesync_encode(int(time.monotonic() * 1e9), msg.ts1))
+
+    # ------------------------------------------------------------------ commands
+    def _command(self, msg: Any) -> None:
+        ap = self.ap
+        cmd = msg.command
+        is_int = msg.get_type() == "COMMAND_INT"
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if is_int:
+            glob = msg.frame in (0, 3, 5, 6, 10, 11)
+            p5 = msg.x * 1e-7 if glob else float(msg.x)
+            p6 = msg.y * 1e-7 if glob else float(msg.y)
+            p += [p5, p6, msg.z]
+        else:
+            p += [msg.param5, msg.param6, msg.param7]
+        result = MAV_RESULT_UNSUPPORTED
+        after: Callable[[], None] | None = None
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = _i(p[1]) == 21196
+            result = ap.arm(force) if _i(p[0]) == 1 else ap.disarm(force)
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            base = _i(p[0])
+            if base & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result = ap.request_mode((_i(p[1]), _i(p[2])))
+            else:
+                result = MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            result = ap.takeoff(p[6] if math.isfinite(p[6]) else None)
+        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            result = ap.return_to_launch()
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            result = ap.land()
+        elif cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+            result = ap.request_mode(modes.HOLD)
+        elif cmd == mavlink.MAV_CMD_MISSION_START:
+            first = _i(p[0])
+            if ap.items and 0 < first < len(ap.items):
+                ap.set_current(first)
+            result = ap.request_mode(modes.MISSION)
+        elif cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            result = MAV_RESULT_ACCEPTED if ap.set_current(_i(p[0], -1)) else MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
+            if math.isfinite(p[0]) and p[0] > 0:
+                ap.change_speed(p[0])
+            result = ap.reposition(p[4], p[5], p[6])
+        elif cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            result = ap.change_speed(p[1])
+        elif cmd in (mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_MOUNT_CONTROL):
+            if math.isfinite(p[0]):
+                ap.gimbal_pitch_deg = p[0]
+            yaw = p[1] if cmd == mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW else p[2]
+            if math.isfinite(yaw):
+                ap.gimbal_yaw_deg = yaw
+            result = MAV_RESULT_ACCEPTED
+        elif cmd in (mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_DO_SET_HOME, mavlink.MAV_CMD_IMAGE_STOP_CAPTURE):
+            result = MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_IMAGE_START_CAPTURE:
+            # addressed to the autopilot: PX4 (TRIG_MODE > 0) triggers the camera itself
+            result = MAV_RESULT_ACCEPTED
+            after = lambda: ap.start_capture(p[1] if math.isfinite(p[1]) else 0.0, _i(p[2], 1), -1)  # noqa: E731
+        elif cmd == mavlink.MAV_CMD_DO_DIGICAM_CONTROL:
+            result = MAV_RESULT_ACCEPTED
+            if _i(p[4]) == 1:
+                after = lambda: ap.start_capture(0.0, 1, -1)  # noqa: E731
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            after = self._requested(_i(p[0], -1))
+            result = MAV_RESULT_ACCEPTED if after is not None else MAV_RESULT_UNSUPPORTED
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result, after = MAV_RESULT_ACCEPTED, self._send_autopilot_version
+        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            result, after = MAV_RESULT_ACCEPTED, self._send_home
+        self._send(self._mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        if after is not None:
+            after()
+        self._drain_events()
+
+    def _requested(self, msg_id: int) -> Callable[[], None] | None:
+        return {
+            0: self._send_heartbeat,
+            1: self._send_sys_status,
+            24: self._send_gps_raw,
+            33: self._send_position,
+            147: self._send_battery,
+            148: self._send_autopilot_version,
+            242: self._send_home,
+            245: self._send_ext_state,
+            42: self._send_mission_current,
+        }.get(msg_id)
+
+    # ------------------------------------------------------------------ parameters
+    def _param(self, msg: Any) -> None:
+        t = msg.get_type()
+        ps = self.params
+        if t == "PARAM_REQUEST_LIST":
+            for name, _ in ps.items():
+                self._send_param(name)
+        elif t == "PARAM_REQUEST_READ":
+            name = ps.name_at(msg.param_index) if msg.param_index >= 0 else msg.param_id
+            if name is not None and name in ps:
+                self._send_param(name)
+        elif t == "PARAM_SET":
+            name = msg.param_id
+            if name in ps:
+                spec = ps.spec(name)
+                ps.set(name, decode_value(msg.param_value, msg.param_type, spec.is_int))
+                if name == "MPC_XY_CRUISE":
+                    self.ap.cruise_mps = ps[name]
+                self._send_param(name)
+
+    def _send_param(self, name: str) -> None:
+        ps = self.params
+        spec = ps.spec(name)
+        ptype = MAV_PARAM_TYPE_INT32 if spec.is_int else MAV_PARAM_TYPE_REAL32
+        self._send(
+            self._mav.param_value_encode(
+                name.encode(), encode_value(ps[name], spec.is_int), ptype, len(ps), ps.index(name)
+            )
+        )
+
+    # ------------------------------------------------------------------ telemetry
+    def _telemetry(self, now: float) -> None:
+        if self.link_down:
+            return
+        speed = self.config.speed
+        for name, (sim_hz, lo, hi) in _STREAMS.items():
+            due = self._next_emit.get(name, 0.0)
+            if now < due:
+                continue
+            wall_hz = max(lo, min(hi or self.config.telemetry_max_hz, sim_hz * speed))
+            self._next_emit[name] = max(due + 1.0 / wall_hz, now - 0.5 / wall_hz)
+            getattr(self, f"_send_{name}")()
+        if self.config.camera and now >= self._next_emit.get("camera_hb", 0.0):
+            self._next_emit["camera_hb"] = now + 1.0
+            self.camera.heartbeat()
+
+    def _boot_ms(self) -> int:
+        return int(self.ap.t_s * 1000) & 0xFFFFFFFF
+
+    def _send_heartbeat(self) -> None:
+        ap = self.ap
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+        if ap.mode[0] == modes.MainMode.AUTO:
+            base |= MAV_MODE_FLAG_AUTO_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED
+        if ap.armed:
+            base |= MAV_MODE_FLAG_SAFETY_ARMED
+        state = MAV_STATE_ACTIVE if ap.armed else (MAV_STATE_STANDBY if ap.home_set else MAV_STATE_BOOT)
+        self._send(
+            self._mav.heartbeat_encode(
+                MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base, modes.custom_mode_from_mode(ap.mode), state, 3
+            )
+        )
+
+    def _send_sys_status(self) -> None:
+        ap = self.ap
+        health = _SENSORS_PRESENT & ~(_S_GPS | _S_PREARM)
+        if ap.gps_ok:
+            health |= _S_GPS
+        if ap.home_set and ap.gps_ok and ap.battery.remaining >= self.params["BAT_CRIT_THR"]:
+            health |= _S_PREARM
+        b = ap.battery
+        self._send(
+            self._mav.sys_status_encode(
+                _SENSORS_PRESENT, _SENSORS_PRESENT, health, 300,
+                int(b.voltage_v() * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
+                0, 0, 0, 0, 0, 0,
+            )
+        )  # fmt: skip
+
+    def _send_battery(self) -> None:
+        b = self.ap.battery
+        p = self.params
+        cells = [int(b.voltage_v() / b.cells * 1000)] * b.cells + [65535] * (10 - b.cells)
+        r = b.remaining
+        charge = 1
+        if r < p["BAT_EMERGEN_THR"]:
+            charge = 4
+        elif r < p["BAT_CRIT_THR"]:
+            charge = 3
+        elif r < p["BAT_LOW_THR"]:
+            charge = 2
+        hover = max(p["SIM_HOVER_CUR"], 0.1)
+        t_rem = int(r * b.capacity_mah * 3.6 / hover)
+        self._send(
+            self._mav.battery_status_encode(
+                0, 1, 3, 32767, cells, int(b.current_a * 100), int(b.consumed_mah), -1,
+                int(round(r * 100)), t_rem, charge, [0, 0, 0, 0], 0, 0,
+            )
+        )  # fmt: skip
+
+    def _send_home(self) -> None:
+        if not self.ap.home_set:
+            return
+        lat, lon, alt = self.reported_home()
+        self._send(
+            self._mav.home_position_encode(
+                round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.ap.t_s * 1e6),
+            )
+        )  # fmt: skip
+
+    def _send_ext_state(self) -> None:
+        self._send(self._mav.extended_sys_state_encode(0, self.ap.landed_state))
+
+    def _send_mission_current(self) -> None:
+        ap = self.ap
+        total = len(ap.items)
+        state = ap.mission_state if total else MISSION_STATE_NO_MISSION
+        mission_mode = 1 if ap.mode == modes.MISSION else 2
+        seq = min(ap.current_seq, max(0, total - 1))
+        self._send(self._mav.mission_current_encode(seq, total, state, mission_mode))
+
+    def _send_gps_raw(self) -> None:
+        ap = self.ap
+        if ap.t_s < 1.0:
+            return
+        s = ap.truth
+        err = self.gps.raw_error_ned_m()
+        lat, lon, alt = self.home.wgs84_from_ned(s.n_m + err[0], s.e_m + err[1], s.d_m + err[2])
+        fix = self.gps.fix_type() if ap.t_s >= 3.0 else 0
+        vel = s.speed_h_mps()
+        cog = (math.degrees(math.atan2(s.ve_mps, s.vn_mps)) % 360.0) if vel > 0.2 else 0.0
+        self._send(
+            self._mav.gps_raw_int_encode(
+                int(ap.t_s * 1e6), fix, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                int(self.gps.eph_m() * 100), int(self.gps.epv_m() * 100), int(vel * 100),
+                int(cog * 100), self.gps.satellites(), round((alt + 47.0) * 1000),
+                int(self.gps.eph_m() * 1000), int(self.gps.epv_m() * 1000), 200, 0, 0,
+            )
+        )  # fmt: skip
+
+    def _send_position(self) -> None:
+        ap = self.ap
+        if not ap.home_set:
+            return
+        s = ap.truth
+        n, e, d = ap.nav_ned_m()
+        lat, lon, alt = self.estimated_position()
+        hdg = int(round(math.degrees(s.yaw_rad) % 360.0 * 100)) % 36000
+        self._send(
+            self._mav.global_position_int_encode(
+                self._boot_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                round(-d * 1000), int(s.vn_mps * 100), int(s.ve_mps * 100), int(s.vd_mps * 100), hdg,
+            )
+        )  # fmt: skip
+        self._send(
+            self._mav.local_position_ned_encode(self._boot_ms(), n, e, d, s.vn_mps, s.ve_mps, s.vd_mps)
+        )
+
+    def _send_attitude(self) -> None:
+        s = self.ap.truth
+        roll, pitch = s.roll_pitch_rad()
+        self._send(
+            self._mav.attitude_encode(self._boot_ms(), roll, pitch, s.yaw_rad, 0.0, 0.0, s.yaw_rate_radps)
+        )
+
+    def _send_sim_state(self) -> None:
+        s = self.ap.truth
+        roll, pitch = s.roll_pitch_rad()
+        q = q_from_euler(roll, pitch, s.yaw_rad)
+        lat, lon, alt = self.true_position()
+        self._send(
+            self._mav.sim_state_encode(
+                q[0], q[1], q[2], q[3], roll, pitch, s.yaw_rad, s.an_mps2, s.ae_mps2, -9.81,
+                0.0, 0.0, s.yaw_rate_radps, lat, lon, alt, 0.0, 0.0, s.vn_mps, s.ve_mps, s.vd_mps,
+                round(lat * 1e7), round(lon * 1e7),
+            )
+        )  # fmt: skip
+
+    def _send_vfr_hud(self) -> None:
+        s = self.ap.truth
+        alt = self.home.alt_amsl_m - self.ap.est_ned_m()[2]
+        v = s.speed_h_mps()
+        thr = 0 if s.on_ground else 50
+        hdg = int(math.degrees(s.yaw_rad) % 360.0)
+        self._send(self._mav.vfr_hud_encode(v, v, hdg, thr, alt, -s.vd_mps))
+
+    def _send_autopilot_version(self) -> None:
+        self._send(
+            self._mav.autopilot_version_encode(
+                _CAPABILITIES, _PX4_VERSION, 0, 0, 0, b"pndsim\0\0", b"\0" * 8, b"\0" * 8,
+                0x26AC, 0x11, 0x504E4446 + self.config.system_id, b"\0" * 18,
+            )
+        )  # fmt: skip
+
+
+class SimThread:
+    """A SimVehicle running in a background thread with its own event loop."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self._loop = asyncio.new_event_loop()
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self.vehicle: SimVehicle | None = None
+        self._stop: asyncio.Event | None = None
+        self._thread = threading.Thread(target=self._main, name="pnd-fly-sim", daemon=True)
+
+    def _main(self) -> None:
+        asyncio.set_event_loop(self._loop)
+        try:
+            self._loop.run_until_complete(self._serve())
+        except BaseException as exc:  # noqa: BLE001 - reported to the starting thread
+            self._error = exc
+            self._ready.set()
+        finally:
+            self._loop.close()
+
+    async def _serve(self) -> None:
+        self._stop = asyncio.Event()
+        async with SimVehicle(self.config) as vehicle:
+            self.vehicle = vehicle
+            self._ready.set()
+            await self._stop.wait()
+
+    def start(self, timeout_s: float = 5.0) -> SimThread:
+        self._thread.start()
+        if not self._ready.wait(timeout_s) or self._error is not None:
+            raise VehicleError(f"simulator did not start: {self._error}")
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        if self._stop is not None and self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout_s)
+
+    def call(self, fn: Callable[[SimVehicle], Any], timeout_s: float = 5.0) -> Any:
+        """Run fn(vehicle) in the simulator's loop (thread-safe) and return its result."""
+        assert self.vehicle is not None
+        vehicle = self.vehicle
+
+        async def _call() -> Any:
+            return fn(vehicle)
+
+        return asyncio.run_coroutine_threadsafe(_call(), self._loop).result(timeout_s)
+
+    # conveniences mirroring SimVehicle
+    @property
+    def truth(self) -> np.ndarray:
+        return self.call(lambda v: v.truth)  # type: ignore[no-any-return]
+
+    @property
+    def captures(self) -> list[CaptureRecord]:
+        return self.call(lambda v: v.captures)  # type: ignore[no-any-return]
+
+    def inject(self, faults: Faults | str) -> None:
+        self.call(lambda v: v.inject(faults))
+
+    def __enter__(self) -> SimThread:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def start_sim_thread(config: SimConfig, timeout_s: float = 5.0) -> SimThread:
+    """Start a simulated vehicle in a background thread; call `.stop()` when done."""
+    return SimThread(config).start(timeout_s)
+
+
+_ = LANDED_ON_GROUND  # re-exported for callers that check landed state

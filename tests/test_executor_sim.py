@@ -1,0 +1,272 @@
+"""The executor with the real mavsdk client against the built-in simulator (speed 20x)."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pnd_fly.errors import PreflightError, VehicleError
+from pnd_fly.mission.connection import free_udp_port
+from pnd_fly.mission.executor import ExecuteOptions, ExecuteResult, execute
+from pnd_fly.mission.flightlog import FlightLog, read_flight_log
+from pnd_fly.mission.preflight import PreflightLimits
+from pnd_fly.sim import SimConfig, SimThread, start_sim_thread
+
+sys.path.insert(0, str(Path(__file__).parent))
+from executor_missions import home_of, write_circle_mission  # noqa: E402
+
+SPEED = 20.0
+OPTS = ExecuteOptions(source="builtin-sim", fsync=False, flight_timeout_s=60.0)
+
+
+@contextmanager
+def simulator(mission_dir: Path, faults: str | None = None, **kw: object) -> Iterator[tuple[SimThread, str]]:
+    port = free_udp_port()
+    config = SimConfig(gcs_port=port, speed=SPEED, seed=1, home=home_of(mission_dir), faults=faults, **kw)  # type: ignore[arg-type]
+    sim = start_sim_thread(config)
+    try:
+        yield sim, f"udpin://127.0.0.1:{port}"
+    finally:
+        sim.stop()
+
+
+def fly(mission_dir: Path, url: str, log: Path, **opts: object) -> ExecuteResult:
+    from dataclasses import replace
+
+    options = replace(OPTS, **opts)  # type: ignore[arg-type]
+    results = execute(mission_dir, url, [1], options, log_path=log, connect_timeout_s=10.0)
+    assert len(results) == 1
+    return results[0]
+
+
+def resume(mission_dir: Path, url: str, log: Path) -> ExecuteResult:
+    results = execute(mission_dir, url, options=OPTS, resume_log=log, connect_timeout_s=10.0)
+    assert len(results) == 1
+    return results[0]
+
+
+def events(log: FlightLog, name: str) -> list[dict]:
+    return [r for r in log.of_type("event") if r["event"] == name]
+
+
+@pytest.fixture
+def mission(tmp_path: Path) -> Path:
+    return write_circle_mission(tmp_path / "mission", n=6)
+
+
+def test_full_sortie_all_captures_complete_log(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "flight.jsonl"
+    with simulator(mission) as (sim, url):
+        res = fly(mission, url, log_path)
+        sim_captures = sim.captures
+    assert res.status == "completed", res
+    assert res.captured == (100, 101, 102, 103, 104, 105) and res.remaining == ()
+    log = read_flight_log(log_path)
+    assert log.complete and not log.truncated
+    h = log.header
+    assert h["sortie"] == 1 and h["source"] == "builtin-sim" and h["georef"] is not None
+    assert [v["id"] for v in h["viewpoints"]] == list(res.captured)
+    assert all(len(v["position_local_m"]) == 3 for v in h["viewpoints"])
+    caps = log.of_type("capture")
+    assert [c["viewpoint_id"] for c in caps] == list(res.captured)
+    assert all(c["success"] and c["source"] == "camera_image_captured" for c in caps)
+    assert len(sim_captures) == 6
+    # each capture is near its planned viewpoint (GPS error + acceptance radius)
+    planned = {v["id"]: np.array(v["position_local_m"]) for v in h["viewpoints"]}
+    for c in caps:
+        err = np.linalg.norm(np.array(c["position_local_m"]) - planned[c["viewpoint_id"]])
+        assert err < 3.0, (c, err)
+        assert c["truth_local_m"] is not None
+        assert c["gimbal_pitch_deg"] == pytest.approx(-15.0, abs=0.5)
+    # telemetry >= 5 Hz (wall clock) while armed, with every field
+    t_arm = events(log, "armed")[0]["t_s"]
+    t_dis = events(log, "disarmed")[-1]["t_s"]
+    tel = [r for r in log.of_type("telemetry") if t_arm <= r["t_s"] <= t_dis]
+    assert len(tel) / (t_dis - t_arm) >= 5.0
+    gaps = np.diff([r["t_s"] for r in tel])
+    assert gaps.max() < 0.5
+    for key in ("lat_deg", "lon_deg", "alt_rel_m", "heading_deg", "battery_pct", "flight_mode", "armed", "mission_seq"):
+        assert key in tel[0]
+    assert max(r["alt_rel_m"] for r in tel) > 6.0
+    assert log.of_type("truth")
+    assert events(log, "uploaded") and events(log, "verified") and events(log, "mission_started")
+    end = log.records[-1]
+    assert end["status"] == "completed" and end["remaining"] == []
+
+
+def test_dry_run_never_arms(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "dry.jsonl"
+    with simulator(mission) as (sim, url):
+        res = fly(mission, url, log_path, dry_run=True)
+        time.sleep(0.3)
+        first_arm = sim.call(lambda v: v.ap.first_arm_t_s)
+        n_items = sim.call(lambda v: len(v.ap.items))
+    assert res.status == "dry_run"
+    assert first_arm is None
+    assert n_items == 20
+    assert res.estimate["time_s"] == 120.0 and res.estimate["battery_needed_pct"] == pytest.approx(10.0, abs=0.1)
+    log = read_flight_log(log_path)
+    assert log.complete and log.records[-1]["status"] == "dry_run"
+    assert not events(log, "armed") and events(log, "verified")
+
+
+def test_preflight_refuses_far_home(mission: Path, tmp_path: Path) -> None:
+    lat, lon, alt = home_of(mission)
+    port = free_udp_port()
+    sim = start_sim_thread(SimConfig(gcs_port=port, speed=SPEED, seed=1, home=(lat + 3e-4, lon, alt)))
+    try:
+        with pytest.raises(PreflightError, match="home is 3[0-9]"):
+            fly(mission, f"udpin://127.0.0.1:{port}", tmp_path / "far.jsonl")
+        assert sim.call(lambda v: v.ap.first_arm_t_s) is None
+    finally:
+        sim.stop()
+    log = read_flight_log(tmp_path / "far.jsonl")
+    assert log.records[-1]["status"] == "preflight_refused"
+
+
+def test_preflight_refuses_low_battery_and_limits(mission: Path, tmp_path: Path) -> None:
+    with simulator(mission, params={"GF_MAX_VER_DIST": 5.0}) as (_sim, url):
+        with pytest.raises(PreflightError, match="limit 5 m"):
+            fly(mission, url, tmp_path / "alt.jsonl")
+        with pytest.raises(PreflightError, match="battery"):
+            fly(mission, url, tmp_path / "bat.jsonl", limits=PreflightLimits(endurance_s=100.0))
+
+
+def test_rejected_item_is_named(tmp_path: Path) -> None:
+    mission = write_circle_mission(tmp_path / "m", n=3)
+    import json
+
+    data = json.loads((mission / "mission.json").read_text())
+    data["sorties"][0]["items"][5]["command"] = 31999  # unsupported by the vehicle
+    (mission / "mission.json").write_text(json.dumps(data))
+    with simulator(mission) as (_sim, url), pytest.raises(VehicleError, match=r"item 5 \(31999.*UNSUPPORTED"):
+        fly(mission, url, tmp_path / "rej.jsonl")
+
+
+def test_mission_refusal_is_retried(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "refused.jsonl"
+    with simulator(mission, faults="mission_refusal") as (_sim, url):
+        res = fly(mission, url, log_path, start_retry_wait_s=0.5, mode_confirm_timeout_s=1.5)
+    assert res.status == "completed" and not res.remaining
+    log = read_flight_log(log_path)
+    refused = events(log, "mission_refused")
+    assert len(refused) == 1 and "not available" in refused[0]["message"]
+
+
+def test_battery_rtl_then_resume_captures_rest(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "battery.jsonl"
+    with simulator(mission, faults="battery_low@item9") as (sim, url):
+        res = fly(mission, url, log_path)
+        assert res.status == "battery_rtl", res
+        assert 0 < len(res.remaining) < 6
+        end = read_flight_log(log_path).records[-1]
+        assert end["type"] == "end" and end["status"] == "battery_rtl"
+        assert end["remaining"] == list(res.remaining)
+        sim.call(lambda v: v.ap.battery.set_remaining(1.0))  # battery swap
+        res2 = resume(mission, url, log_path)
+    assert res2.status == "completed", res2
+    assert set(res2.captured) == set(res.remaining)
+    log = read_flight_log(log_path)
+    assert len(log.headers) == 2 and log.headers[1]["resume_of"] == str(log_path)
+    assert [v["id"] for v in log.headers[1]["viewpoints"]] == list(res.remaining)
+    assert log.captured_ids() == {100, 101, 102, 103, 104, 105}
+
+
+def test_link_loss_is_waited_out_and_resume_completes(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "link.jsonl"
+    # 80 simulated s = 4 wall s of silence starting when item 7 becomes current
+    with simulator(mission, faults="link_loss@item7:80") as (_sim, url):
+        res = fly(mission, url, log_path, capture_timeout_s=2.0)
+        log = read_flight_log(log_path)
+        lost, restored = events(log, "link_lost"), events(log, "link_restored")
+        assert len(lost) == 1 and len(restored) == 1
+        assert restored[0]["gap_s"] > 1.0
+        assert log.complete
+        # no telemetry sample is invented during the gap
+        tel_t = np.array([r["t_s"] for r in log.of_type("telemetry")])
+        inside = (tel_t > lost[0]["t_s"] + 1.0) & (tel_t < restored[0]["t_s"] - 0.2)
+        assert not inside.any()
+        if res.remaining:
+            res2 = resume(mission, url, log_path)
+            assert res2.status == "completed"
+    assert read_flight_log(log_path).captured_ids() == {100, 101, 102, 103, 104, 105}
+
+
+def test_silent_camera_falls_back_to_direct_trigger(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "camera.jsonl"
+    with simulator(mission, faults="camera_fail:2") as (_sim, url):
+        res = fly(mission, url, log_path, capture_timeout_s=0.5)
+        log = read_flight_log(log_path)
+        assert len(events(log, "fallback_trigger")) == 1
+        assert events(log, "direct_trigger")
+        missing = {e["viewpoint_id"] for e in events(log, "capture_missing")}
+        assert 100 in missing
+        assert len(res.captured) >= 4, res
+        if res.remaining:
+            res2 = resume(mission, url, log_path)
+            assert res2.status == "completed"
+    assert read_flight_log(log_path).captured_ids() == {100, 101, 102, 103, 104, 105}
+
+
+def test_kill_9_mid_flight_leaves_readable_log(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "killed.jsonl"
+    with simulator(mission) as (_sim, url):
+        port = url.rsplit(":", 1)[1]
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "pnd_fly.cli", "execute", str(mission), "--udp", f"127.0.0.1:{port}",
+             "--log", str(log_path), "--no-progress", "--connect-timeout", "10"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        try:
+            t_end = time.monotonic() + 30.0
+            while time.monotonic() < t_end and proc.poll() is None:
+                if log_path.exists() and log_path.read_text().count('"type": "capture"') >= 2:
+                    break
+                time.sleep(0.02)
+        finally:
+            os.kill(proc.pid, 9)
+            proc.wait(timeout=10)
+    log = read_flight_log(log_path)
+    assert not log.complete
+    assert len(log.of_type("capture")) >= 2
+    assert len(log.of_type("telemetry")) > 5
+    assert log.header["viewpoints"]
+
+
+def test_cli_no_autopilot_is_a_clear_error(mission: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pnd_fly.cli import main
+
+    port = free_udp_port()
+    t0 = time.monotonic()
+    code = main(["execute", str(mission), "--udp", f"127.0.0.1:{port}", "--connect-timeout", "1"])
+    assert code == 3
+    assert "no autopilot answered" in capsys.readouterr().err
+    assert time.monotonic() - t0 < 10
+
+
+def test_cli_bad_connection_string(mission: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pnd_fly.cli import main
+
+    assert main(["execute", str(mission), "--udp", "nonsense"]) == 2
+    assert "connection 'nonsense'" in capsys.readouterr().err
+
+
+def test_cli_dry_run(mission: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pnd_fly.cli import main
+
+    with simulator(mission) as (_sim, url):
+        port = url.rsplit(":", 1)[1]
+        code = main(["execute", str(mission), "--udp", f"127.0.0.1:{port}", "--dry-run", "--log", str(tmp_path / "d.jsonl")])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "dry_run" in out and "20 items uploaded and verified" in out
+    assert math.isfinite(float(out.split("estimated flight ")[1].split(" s")[0]))

@@ -1,0 +1,94 @@
+"""The baseline structure scan: distances, overlap, heights and gimbal limits."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import trimesh
+
+from pnd_fly.errors import InputError
+from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.orbit import plan_orbit, plan_orbit_layout
+from pnd_fly.planner.render import first_hits, ray_intersector
+
+CAM = Camera("test", 800, 600, 8.0, 0.01, 800.0, 800.0, 400.0, 300.0)
+
+
+def gabled_house(length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0) -> trimesh.Trimesh:
+    """A box house with a gabled roof (ridge along x), no floor, outward normals."""
+    L, W, h, H = length, width, eave, ridge
+    v = np.array(
+        [[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0], [0, 0, h], [L, 0, h], [L, W, h], [0, W, h],
+         [0, W / 2, H], [L, W / 2, H]],
+        dtype=float,
+    )
+    f = [[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [5, 6, 9], [2, 3, 7], [2, 7, 6], [3, 0, 4],
+         [3, 4, 7], [7, 4, 8], [4, 5, 9], [4, 9, 8], [6, 7, 8], [6, 8, 9]]
+    return trimesh.Trimesh(v, np.array(f), process=False)
+
+
+def test_house_normals_point_out() -> None:
+    m = gabled_house()
+    assert np.all(np.einsum("ij,ij->i", m.triangles_center - [4.0, 3.0, 2.0], m.face_normals) > 0)
+
+
+def test_orbit_geometry() -> None:
+    mesh = gabled_house()
+    plan = plan_orbit_layout(mesh, CAM, gsd_m=0.01, margin_m=3.0, min_height_m=2.0)
+    pos, R = plan.positions_local_m, plan.R_world_from_cam
+    assert pos.shape == (len(pos), 3) and R.shape == (len(pos), 3, 3)
+    assert plan.standoff_m == pytest.approx(8.0)
+    # rotations: orthonormal, right-handed, roll 0 (camera x horizontal)
+    assert np.allclose(np.einsum("nji,njk->nik", R, R), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(R), 1.0)
+    assert np.allclose(R[:, 2, 0], 0.0, atol=1e-9)
+    # every camera keeps the margin (and the standoff, for ring views) from the mesh
+    _, dist, _ = trimesh.proximity.closest_point(mesh, pos)
+    assert dist.min() >= 3.0 - 1e-6
+    ring = plan.kind == 0
+    assert dist[ring].min() >= 8.0 - 1e-6
+    assert pos[:, 2].min() >= 2.0 - 1e-9
+    # pitch within the gimbal limits
+    pitch = np.degrees(np.arcsin(R[:, 2, 2]))
+    assert pitch.min() >= CAM.gimbal_pitch_min_deg - 1e-6 and pitch.max() <= CAM.gimbal_pitch_max_deg + 1e-6
+    # ring views look at the facade: the optical axis hits the mesh (corner views may graze it)
+    tri, _ = first_hits(ray_intersector(mesh), pos[ring], R[ring, :, 2])
+    assert np.mean(tri >= 0) >= 0.9
+    # roof grid is nadir, at standoff above the ridge
+    grid = plan.kind == 1
+    assert grid.sum() >= 4
+    assert np.allclose(R[grid, :, 2], [0, 0, -1])
+    assert np.allclose(pos[grid, 2], 6.0 + 8.0)
+    # ring spacing honours the front overlap: consecutive stations <= (1 - 0.7) * footprint
+    footprint = 8.0 * CAM.width_px / CAM.fx_px
+    k = plan.ring_station_count
+    first = pos[:k, :2]
+    steps = np.linalg.norm(np.diff(np.vstack([first, first[:1]]), axis=0), axis=1)
+    assert steps.max() <= 0.3 * footprint * 1.35  # arc chords around corners are longer at d
+    # the layers cover the full height of the mesh
+    half_h = 0.5 * 8.0 * CAM.height_px / CAM.fy_px
+    assert min(plan.ring_heights_m) - half_h <= 0.0 + 1e-6
+    assert max(plan.ring_heights_m) + half_h >= 6.0 - 1e-6
+
+
+def test_overlap_and_limits() -> None:
+    mesh = gabled_house()
+    n70 = len(plan_orbit(mesh, CAM, 0.01, 3.0, 2.0, overlap=0.7)[0])
+    n85 = len(plan_orbit(mesh, CAM, 0.01, 3.0, 2.0, overlap=0.85)[0])
+    assert n85 > 1.5 * n70
+    # a gimbal that cannot reach nadir: the roof grid uses the lowest pitch it has
+    cam60 = dataclasses.replace(CAM, gimbal_pitch_min_deg=-60.0)
+    _, R = plan_orbit(mesh, cam60, 0.01, 3.0, 2.0)
+    pitch = np.degrees(np.arcsin(R[:, 2, 2]))
+    assert pitch.min() == pytest.approx(-60.0)
+    # a high minimum height lifts the rings and pitches the gimbal down to the facade
+    pos, R = plan_orbit(mesh, CAM, 0.01, 3.0, 12.0)
+    assert pos[:, 2].min() >= 12.0 - 1e-9
+    assert np.degrees(np.arcsin(R[:, 2, 2])).max() < -5.0
+    # the margin wins when it is larger than the GSD distance
+    plan = plan_orbit_layout(mesh, CAM, 0.001, 5.0, 2.0)
+    assert plan.standoff_m == pytest.approx(5.0)
+    with pytest.raises(InputError):
+        plan_orbit(mesh, CAM, 0.01, 3.0, 2.0, overlap=1.0)

@@ -1,0 +1,251 @@
+"""Tour, detours, launch point and sorties (planner/path.py, planner/sorties.py, mission/build.py)
+on synthetic viewpoint sets around a box building; independent clearance checks."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from pnd_fly.errors import InputError, PlanningError
+from pnd_fly.georef import Georef
+from pnd_fly.mission.build import build_mission, distance_to_polygon, footprint_polygon
+from pnd_fly.mission.missionfile import Mission
+from pnd_fly.planner.camera import load_camera
+from pnd_fly.planner.collision import LegChecker
+from pnd_fly.planner.path import (
+    PathParams,
+    greedy_tour,
+    held_karp_bound,
+    improve_tour,
+    plan_tour,
+    polyline_cost,
+    turn_angles_rad,
+)
+from pnd_fly.planner.sorties import (
+    landing_time_s,
+    photo_time_s,
+    polyline_time_s,
+    segment_times_s,
+    takeoff_time_s,
+)
+from pnd_fly.planner.viewpoints import Viewpoint, ViewpointSet
+
+MARGIN = 3.0
+MIN_H = 2.0
+GEOREF = Georef.from_origin(47.0707, 15.4395, 400.0, heading_deg=90.0, amsl_m=353.0)
+
+
+def box_mesh() -> trimesh.Trimesh:
+    m = trimesh.creation.box(extents=(20.0, 12.0, 8.0))
+    m.apply_translation((0.0, 0.0, 4.0))
+    return m
+
+
+def viewpoint(
+    i: int, p: np.ndarray, target: tuple[float, float, float] = (0.0, 0.0, 4.0)
+) -> Viewpoint:
+    f = np.asarray(target, float) - p
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    R = np.c_[x, np.cross(f, x), f]
+    return Viewpoint(
+        id=i,
+        position_local_m=(float(p[0]), float(p[1]), float(p[2])),
+        R_world_from_cam=tuple(tuple(float(v) for v in row) for row in R),
+        yaw_deg=float(np.degrees(np.arctan2(f[1], f[0]))),
+        gimbal_pitch_deg=float(np.degrees(np.arcsin(f[2]))),
+        triangle=0,
+    )
+
+
+def viewpoint_set(points: np.ndarray, first_id: int = 100) -> ViewpointSet:
+    return ViewpointSet(
+        camera=load_camera("lx3"),
+        parameters={"margin_m": MARGIN, "min_height_m": MIN_H},
+        summary={},
+        mesh_file=Path("mesh.ply"),
+        viewpoints=tuple(viewpoint(first_id + k, p) for k, p in enumerate(points)),
+        georef=GEOREF,
+    )
+
+
+def ring(n: int, seed: int = 1, gap: float = 7.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    th = rng.uniform(0.0, 2.0 * np.pi, n)
+    return np.c_[(10.0 + gap) * np.cos(th), (6.0 + gap) * np.sin(th), rng.uniform(2.0, 14.0, n)]
+
+
+def assert_path_clear(mission: Mission, mesh: trimesh.Trimesh, step: float = 0.1) -> float:
+    """Independent check: sample every flown segment densely, distance by trimesh proximity.
+    The vertical climb/descent at the launch point is checked from margin height up."""
+    worst = np.inf
+    for s in mission.sorties:
+        path = s.path_local_m.copy()
+        path[0, 2] = path[-1, 2] = path[0, 2] + MARGIN  # climb column: from margin height
+        for a, b in itertools.pairwise(path):
+            n = max(2, int(np.linalg.norm(b - a) / step) + 1)
+            q = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+            _, d, _ = trimesh.proximity.closest_point(mesh, q)
+            worst = min(worst, float(d.min()))
+        assert np.all(s.path_local_m[1:-1, 2] >= MIN_H - 1e-6), "below the minimum height"
+        assert np.allclose(s.path_local_m[0], mission.launch_local_m)
+        assert np.allclose(s.path_local_m[-1], mission.launch_local_m)
+    assert worst >= MARGIN - 1e-3, f"a leg comes {worst:.3f} m close to the mesh"
+    return worst
+
+
+def test_straight_leg_through_building_is_detoured(tmp_path: Path) -> None:
+    mesh = box_mesh()
+    pts = np.array([[-16.0, 0.0, 4.0], [16.0, 0.0, 4.0]])
+    vs = viewpoint_set(pts)
+    ch = LegChecker(mesh, MARGIN, MIN_H)
+    assert not ch.legs_safe(pts[:1], pts[1:])[0]
+    mission = build_mission(vs, mesh, tmp_path, PathParams(), launch_local_m=np.array([-25.0, 0.0]))
+    assert mission.summary["detour_legs"] >= 1
+    assert mission.summary["tour"]["blocked_pairs"] >= 1
+    s = mission.sorties[0]
+    assert sorted(s.viewpoint_ids) == [100, 101]
+    assert len(s.path_local_m) > 6  # launch, T, 2 viewpoints, T, launch + detour points
+    assert s.path_local_m[:, 2].max() >= 8.0 + MARGIN  # over the roof
+    assert_path_clear(mission, mesh)
+    assert mission.summary["min_leg_clearance_m"] >= MARGIN
+
+
+def test_ring_tour_is_clear_and_better_than_greedy(tmp_path: Path) -> None:
+    mesh = box_mesh()
+    vs = viewpoint_set(ring(40))
+    mission = build_mission(vs, mesh, tmp_path, PathParams(endurance_s=240.0))
+    tour = mission.summary["tour"]
+    assert tour["cost_m"] <= tour["greedy_cost_m"] + 1e-9
+    assert tour["lower_bound_m"] <= tour["edge_cost_m"] + 1e-6
+    flown = [v for s in mission.sorties for v in s.viewpoint_ids]
+    assert sorted(flown) == sorted(v.id for v in vs.viewpoints)
+    assert len(mission.sorties) >= 2
+    assert_path_clear(mission, mesh)
+
+
+def test_tour_cost_matches_polyline_cost() -> None:
+    mesh = box_mesh()
+    params = PathParams(turn_weight_m_per_rad=3.0, alt_weight=0.7)
+    ch = LegChecker(mesh, MARGIN, MIN_H)
+    plan = plan_tour(ring(25, seed=4), np.array([-25.0, 0.0, 10.0]), ch, params)
+    g = plan.graph
+    rng = np.random.default_rng(0)
+    for tour in (plan.tour, plan.greedy_tour, np.r_[0, 1 + rng.permutation(25)]):
+        seq = [*tour.tolist(), 0]
+        pts = [g.nodes[0]]
+        for a, b in itertools.pairwise(seq):
+            pts.extend(g.route_points(a, b)[1:])
+        poly = np.array(pts)
+        u = np.diff(poly, axis=0)
+        u /= np.linalg.norm(u, axis=1)[:, None]
+        up, down = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
+        expected = polyline_cost(poly, params) + params.turn_weight_m_per_rad * (
+            turn_angles_rad(up, u[0]) + turn_angles_rad(u[-1], down)
+        )
+        assert g.tour_costs(tour)[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_improvement_and_bound_without_turns() -> None:
+    """Without turn penalties the improved tour must be within a few % of the Held-Karp bound."""
+    mesh = box_mesh()
+    params = PathParams(turn_weight_m_per_rad=0.0, alt_weight=0.0)
+    ch = LegChecker(mesh, MARGIN, MIN_H)
+    plan = plan_tour(ring(60, seed=2), np.array([-25.0, 0.0, 10.0]), ch, params)
+    g = plan.graph
+    greedy = greedy_tour(g)
+    better = improve_tour(g, greedy)
+    assert sorted(better.tolist()) == list(range(61)) and better[0] == 0
+    bound = held_karp_bound(g.cost)
+    cost = g.tour_costs(better)[0]
+    assert bound <= cost + 1e-6
+    assert cost <= g.tour_costs(greedy)[0]
+    assert (cost - bound) / bound < 0.08
+
+
+def test_segment_time_model() -> None:
+    p = PathParams(cruise_speed_m_s=5.0, accel_m_s2=2.0, climb_rate_m_s=2.0, descent_rate_m_s=1.0)
+    pts = np.array(
+        [
+            [0.0, 0.0, 10.0],
+            [100.0, 0.0, 10.0],
+            [100.0, 0.0, 20.0],
+            [100.0, 0.0, 10.0],
+            [100.0, 1.0, 10.0],
+        ]
+    )
+    t = segment_times_s(pts, p)
+    assert t[0] == pytest.approx(100 / 5 + 5 / 2)  # cruise + accelerate/brake
+    assert t[1] == pytest.approx(10 / 2 + 2 / 2)  # climb
+    assert t[2] == pytest.approx(10 / 1 + 1 / 2)  # descent
+    assert t[3] == pytest.approx(2 * np.sqrt(1 / 2))  # too short to reach speed
+
+
+def test_sortie_times_add_up(tmp_path: Path) -> None:
+    mesh = box_mesh()
+    params = PathParams(endurance_s=300.0, reserve_fraction=0.25)
+    mission = build_mission(viewpoint_set(ring(50, seed=5)), mesh, tmp_path, params)
+    launch = np.asarray(mission.launch_local_m)
+    assert len(mission.sorties) >= 2
+    for s in mission.sorties:
+        path = s.path_local_m
+        expected = (
+            takeoff_time_s(launch, path[1], params)
+            + polyline_time_s(path[1:-1], params)
+            + photo_time_s(params) * len(s.viewpoint_ids)
+            + landing_time_s(path[-2], launch, params)
+        )
+        assert s.time_s == pytest.approx(expected, rel=1e-9)
+        assert s.time_s <= params.budget_s
+        assert s.length_m == pytest.approx(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    assert mission.summary["time_s"] == pytest.approx(
+        sum(s.time_s for s in mission.sorties), abs=0.01
+    )
+    assert mission.time_s == pytest.approx(mission.summary["time_s"], abs=0.01)
+
+
+def test_single_viewpoint_over_budget_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(PlanningError, match="alone needs"):
+        build_mission(viewpoint_set(ring(5)), box_mesh(), tmp_path, PathParams(endurance_s=30.0))
+
+
+def test_launch_inside_or_too_close_is_refused(tmp_path: Path) -> None:
+    vs = viewpoint_set(ring(6))
+    mesh = box_mesh()
+    for launch in ([0.0, 0.0], [5.0, 3.0, 0.0], [-11.5, 0.0]):
+        with pytest.raises(InputError, match="inside the building or within"):
+            build_mission(vs, mesh, tmp_path, PathParams(), launch_local_m=np.array(launch))
+
+
+def test_viewpoint_within_margin_is_refused(tmp_path: Path) -> None:
+    pts = np.vstack([ring(5), [[-11.0, 0.0, 4.0]]])
+    with pytest.raises(PlanningError, match="violate the margin"):
+        build_mission(viewpoint_set(pts), box_mesh(), tmp_path, PathParams())
+
+
+def test_default_and_latlon_launch(tmp_path: Path) -> None:
+    mesh = box_mesh()
+    vs = viewpoint_set(ring(8, seed=3))
+    params = PathParams()
+    mission = build_mission(vs, mesh, tmp_path / "a", params)
+    launch = np.asarray(mission.launch_local_m)
+    assert launch[2] == pytest.approx(0.0)
+    d = distance_to_polygon(launch[None, :2], footprint_polygon(mesh))[0]
+    assert d >= MARGIN + params.launch_clearance_m - 1e-6
+    lowest = vs.positions_local_m()[np.argmin(vs.positions_local_m()[:, 2])]
+    # nearest admissible point: at most the clearance radius plus the lowest viewpoint's offset
+    assert np.linalg.norm(launch[:2] - lowest[:2]) <= MARGIN + params.launch_clearance_m + 1.0
+    m2 = build_mission(
+        vs,
+        mesh,
+        tmp_path / "b",
+        params,
+        launch_latlon=(mission.launch_lat_deg, mission.launch_lon_deg),
+    )
+    assert np.allclose(m2.launch_local_m, launch, atol=1e-3)
+    assert m2.sorties[0].items[0].lat_deg == pytest.approx(mission.launch_lat_deg, abs=1e-9)
