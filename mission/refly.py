@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -42,9 +41,15 @@ class ReflyOutcome:
     out_dir: Path | None = None
 
 
-def clear_previous(out_dir: Path) -> bool:
-    """Remove a re-fly folder an earlier report wrote (recognised by its viewpoints.json
-    carrying `refly_of` in the summary), so no stale sortie files survive. True if removed."""
+GENERATED_FILES = (
+    "viewpoints.json", "mesh.ply", "mission.json", "viewpoints.geojson", "path.geojson",
+    "mission.kml", "path_local.csv",
+)  # fmt: skip
+
+
+def is_refly_dir(out_dir: Path) -> bool:
+    """True when `out_dir` holds a re-fly folder written by an earlier report (its
+    viewpoints.json carries `refly_of` in the summary)."""
     vp = out_dir / "viewpoints.json"
     if not vp.is_file():
         return False
@@ -52,10 +57,46 @@ def clear_previous(out_dir: Path) -> bool:
         data = json.loads(vp.read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
-    if not (isinstance(data, dict) and "refly_of" in (data.get("summary") or {})):
+    return isinstance(data, dict) and "refly_of" in (data.get("summary") or {})
+
+
+def clear_previous(out_dir: Path) -> bool:
+    """Remove the files an earlier report's re-fly wrote into `out_dir` (GENERATED_FILES and
+    sortie_NN.plan; anything else, e.g. the logs/ of a flight of it, stays), so no stale
+    sortie survives. True if something was removed."""
+    if not is_refly_dir(out_dir):
         return False
-    shutil.rmtree(out_dir)
+    for name in GENERATED_FILES:
+        (out_dir / name).unlink(missing_ok=True)
+    for plan in out_dir.glob("sortie_[0-9][0-9].plan"):
+        plan.unlink()
+    try:
+        out_dir.rmdir()  # only if nothing else is left in it
+    except OSError:
+        pass
     return True
+
+
+def is_inside(path: Path, folder: Path) -> bool:
+    """True when `path` is `folder` or lies below it."""
+    try:
+        path.resolve().relative_to(folder.resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def in_use(report: FlightReport, out_dir: Path) -> bool:
+    """True when `out_dir` holds the log being reported or the mission it flew (a re-fly
+    folder that was flown): it must then be neither cleared nor overwritten."""
+    return is_inside(report.log_path, out_dir) or (
+        report.mission_dir is not None and is_inside(report.mission_dir, out_dir)
+    )
+
+
+def clear_stale(report: FlightReport, out_dir: Path) -> bool:
+    """`clear_previous(out_dir)` unless the folder is in use (see `in_use`)."""
+    return not in_use(report, out_dir) and clear_previous(out_dir)
 
 
 def reduced_viewpoints(vps: ViewpointSet, ids: tuple[int, ...] | list[int]) -> ViewpointSet:
@@ -112,6 +153,12 @@ def write_refly_mission(report: FlightReport, out_dir: Path) -> ReflyOutcome:
             f"not written: mesh {mesh_src} not found (needed for the collision check)", ids
         )
 
+    if in_use(report, out_dir):
+        return ReflyOutcome(
+            f"not written: {out_dir} holds the mission or log being reported; "
+            "write the report to another folder (-o)",
+            ids,
+        )
     clear_previous(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     mesh_dst = write_bytes_atomic(out_dir / "mesh.ply", mesh_src.read_bytes())

@@ -376,7 +376,7 @@ def _csv_cell(name: str, value: Any, captured: bool) -> str:
     if isinstance(value, np.bool_ | bool):
         return "true" if value else "false"
     if isinstance(value, np.integer | int):
-        return str(int(value)) if not (name == "session" and value < 0) else ""
+        return "" if name in ("session", "sortie") and value < 0 else str(int(value))
     if isinstance(value, np.floating | float):
         if not math.isfinite(float(value)):
             return ""
@@ -746,7 +746,8 @@ def analyze_flight_log(flight: FlightLog, tolerance_m: float | None = None) -> F
     }
     end_rows = by_type.get("end", empty).rows
     end_status = str(end_rows[-1].get("status")) if end_rows else None
-    flown_all = flight.complete and end_status == "completed"
+    # "completed", "completed_with_missing": the mission ran to its end
+    flown_all = flight.complete and end_status is not None and end_status.startswith("completed")
     sortie_arr = np.array(sortie, dtype=int)
     status = np.full(n, "not_flown", dtype=object)
     for s in np.unique(sortie_arr):
@@ -891,8 +892,8 @@ def write_report(
         "mission_built": False,
         "sorties": 0,
     }
-    if refly_mod.clear_previous(out_dir / "refly"):
-        log.info("removed the re-fly folder of an earlier report in %s", out_dir)
+    if refly_mod.clear_stale(report, out_dir / "refly"):
+        log.info("removed the re-fly files of an earlier report in %s", out_dir / "refly")
     if report.dry_run:
         refly_info["status"] = "dry run: nothing was flown, fly the original mission"
     elif not refly_ids:

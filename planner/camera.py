@@ -103,7 +103,11 @@ class Camera:
         require_keys(data, _REQUIRED, _OPTIONAL, "camera", path)
 
         def number(key: str, value: Any, positive: bool = True) -> float:
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
                 raise InputError(f"camera: {key} must be a number, got {value!r}", path)
             if positive and value <= 0:
                 raise InputError(f"camera: {key} must be > 0, got {value!r}", path)
@@ -168,7 +172,5 @@ def load_camera(spec: str | Path) -> Camera:
         return Camera.from_json(json.loads(text), f"preset {spec_s}")
     path = Path(spec_s)
     if not path.exists():
-        raise InputError(
-            f"no such camera file or preset (presets: {', '.join(PRESETS)})", path
-        )
+        raise InputError(f"no such camera file or preset (presets: {', '.join(PRESETS)})", path)
     return Camera.from_json(read_json(path), path)

@@ -45,6 +45,27 @@ class Candidates:
         return len(self.positions)
 
 
+def smoothed_normals(sub: trimesh.Trimesh, radius_m: float) -> np.ndarray:
+    """(n, 3) unit normals averaged (area-weighted) over the triangles whose centres lie within
+    `radius_m` of each centre. Away from edges this is the face normal; near a sharp edge it
+    tilts towards the bisector, so candidates there see both faces (see `place_candidates`)."""
+    normals = sub.face_normals
+    if radius_m <= 0:
+        return normals.copy()
+    centres = sub.triangles_center
+    tree = cKDTree(centres)
+    pairs = tree.query_pairs(radius_m, output_type="ndarray")
+    w = sub.area_faces
+    acc = normals * w[:, None]
+    for a, b in ((pairs[:, 0], pairs[:, 1]), (pairs[:, 1], pairs[:, 0])):
+        for k in range(3):
+            acc[:, k] += np.bincount(a, normals[b, k] * w[b], len(centres))
+    out = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+    bad = ~np.all(np.isfinite(out), axis=1) | (np.einsum("ij,ij->i", out, normals) < 0.1)
+    out[bad] = normals[bad]
+    return out
+
+
 def place_candidates(
     mesh: trimesh.Trimesh,
     sub: trimesh.Trimesh,
@@ -56,13 +77,16 @@ def place_candidates(
     gsd_max_factor: float = 1.5,
     steps: int = 24,
     intersector=None,
+    smoothing_m: float = 0.0,
 ) -> Candidates:
     """Place and filter one candidate per triangle of `sub` (the subdivided mesh).
 
     mesh: the validated original mesh (ray casting); sub: its subdivision (triangle samples).
+    smoothing_m > 0 places candidates along normals smoothed over that radius instead of the
+    exact face normals (a departure from the paper for meshes with sharp edges; see README).
     """
     centres = sub.triangles_center
-    normals = sub.face_normals
+    normals = smoothed_normals(sub, smoothing_m)
     n = len(centres)
     dropped: dict[str, int] = {}
 
@@ -80,7 +104,9 @@ def place_candidates(
     grid = grid[(grid >= margin_m) & (grid <= t_max)]
     idx = np.flatnonzero(gimbal_ok)
     # Occlusion from Tc along Tn: the candidate must lie before the first surface the normal ray hits.
-    hit = first_hit_distance(mesh, centres[idx] + RAY_EPS_M * normals[idx], normals[idx], intersector)
+    hit = first_hit_distance(
+        mesh, centres[idx] + RAY_EPS_M * normals[idx], normals[idx], intersector
+    )
     pts = centres[idx, None, :] + grid[None, :, None] * normals[idx, None, :]  # (m, g, 3)
     tree = cKDTree(sub.vertices)
     slack = float(sub.edges_unique_length.max()) / np.sqrt(3.0)
@@ -93,9 +119,7 @@ def place_candidates(
     score = np.where(feasible, np.abs(grid[None, :] - distance_m) - 1e-9 * grid[None, :], np.inf)
     best = score.argmin(axis=1)
     any_ok = np.isfinite(score[np.arange(len(idx)), best])
-    for name, mask in (
-        ("below_min_height", ~(clear & unoccluded).any(1) & False),
-    ):
+    for name, mask in (("below_min_height", ~(clear & unoccluded).any(1) & False),):
         del name, mask
     no_clear = ~(clear & unoccluded).any(axis=1)
     dropped["inside_margin_or_occluded"] = int(no_clear.sum())

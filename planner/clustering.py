@@ -77,8 +77,21 @@ class Histograms:
         key_ptr = key_ptr[:-1]
         counts = np.diff(key_ptr).reshape(n_tris, n_bins)
         bins_mask = ((counts > 0) * (1 << np.arange(n_bins))).sum(axis=1)
-        return cls(pairs, b, n_bins, n_cams, n_tris, cam_ptr, cam_order, tri_ptr, tri_order,
-                   key_ptr, key_order, bins_mask, in_hist)
+        return cls(
+            pairs,
+            b,
+            n_bins,
+            n_cams,
+            n_tris,
+            cam_ptr,
+            cam_order,
+            tri_ptr,
+            tri_order,
+            key_ptr,
+            key_order,
+            bins_mask,
+            in_hist,
+        )
 
     def key(self, pair_idx: np.ndarray) -> np.ndarray:
         return self.pairs.tri[pair_idx].astype(np.int64) * self.n_bins + self.bin[pair_idx]

@@ -11,7 +11,7 @@ OBB-RSS bounding volume hierarchy) only decides the legs nothing cheaper could:
 
 1. height: an end point below ground_z + min_height -> blocked;
 2. end point clearance: an end point closer than the margin (or inside a watertight mesh) ->
-   blocked (one trimesh proximity query per distinct point, not per pair);
+   blocked (one FCL point distance per distinct point, not per pair);
 3. AABB: the segment misses the mesh's bounding box inflated by the margin -> safe;
 4. clearance balls: with c_a, c_b the end points' distances to the mesh, every point of the
    segment within c_a - margin of a (or c_b - margin of b) is safe, so
@@ -115,8 +115,15 @@ class LegChecker:
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         if len(points) == 0:
             return np.zeros(0)
-        _, dist, _ = trimesh.proximity.closest_point(self.mesh, points)
-        dist = np.asarray(dist, dtype=float)
+        # FCL sphere-vs-BVH distance: exact and ~10x faster than trimesh.proximity far out
+        r = 1e-6
+        sphere = fcl.Sphere(r)
+        req = fcl.DistanceRequest()
+        dist = np.empty(len(points))
+        for i, p in enumerate(points):
+            obj = fcl.CollisionObject(sphere, fcl.Transform(p))
+            d = fcl.distance(obj, self._mesh_obj, req, fcl.DistanceResult())
+            dist[i] = d + r if d > 0 else 0.0
         if self._watertight:
             dist = np.where(self.mesh.contains(points), 0.0, dist)
         return dist

@@ -108,8 +108,12 @@ class Evaluation:
             "reference_distance_m": round(self.reference_distance_m, 3),
             "uncertainty_median_mm": _weighted_quantile(unc, self.area_m2, seen2, 0.5),
             "uncertainty_p95_mm": _weighted_quantile(unc, self.area_m2, seen2, 0.95),
-            "gsd_median_mm": _weighted_quantile(gsd * 1e3, self.area_m2, c & (self.n_views >= 1), 0.5),
-            "gsd_p95_mm": _weighted_quantile(gsd * 1e3, self.area_m2, c & (self.n_views >= 1), 0.95),
+            "gsd_median_mm": _weighted_quantile(
+                gsd * 1e3, self.area_m2, c & (self.n_views >= 1), 0.5
+            ),
+            "gsd_p95_mm": _weighted_quantile(
+                gsd * 1e3, self.area_m2, c & (self.n_views >= 1), 0.95
+            ),
             "triangulation_angle_median_deg": _weighted_quantile(
                 self.max_triangulation_angle_deg, self.area_m2, seen2, 0.5
             ),
@@ -117,7 +121,9 @@ class Evaluation:
         }
 
 
-def _weighted_quantile(values: np.ndarray, weights: np.ndarray, mask: np.ndarray, q: float) -> float | None:
+def _weighted_quantile(
+    values: np.ndarray, weights: np.ndarray, mask: np.ndarray, q: float
+) -> float | None:
     """Area-weighted quantile q in [0, 1] of values[mask]; None when the mask is empty."""
     v, w = values[mask], weights[mask]
     if len(v) == 0 or w.sum() <= 0:
@@ -241,7 +247,9 @@ def evaluate_views(
         raise InputError("evaluate: max_edge_m > 0, 0 < max_angle_deg <= 90, min_bins >= 1")
     if len(mesh.faces) == 0:
         raise InputError("evaluate: mesh has no faces")
-    vertices, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=max_edge_m)
+    vertices, faces = trimesh.remesh.subdivide_to_size(
+        mesh.vertices, mesh.faces, max_edge=max_edge_m
+    )
     emesh = trimesh.Trimesh(vertices, faces, process=False)
     centres = emesh.triangles_center
     normals = emesh.face_normals
@@ -298,7 +306,11 @@ def evaluate_views(
     gsd[n_views == 0] = np.nan
     if gsd_m is None:
         seen = n_views > 0
-        gsd_ref = float(np.median(gsd[seen])) if np.any(seen) else camera.distance_for_gsd(0.01) / camera.fx_px
+        gsd_ref = (
+            float(np.median(gsd[seen]))
+            if np.any(seen)
+            else camera.distance_for_gsd(0.01) / camera.fx_px
+        )
     else:
         gsd_ref = float(gsd_m)
     ref_distance = camera.distance_for_gsd(gsd_ref)
@@ -337,7 +349,9 @@ def evaluate_views(
     return _with_worst_regions(ev)
 
 
-def _max_triangulation_angle_deg(pos: np.ndarray, centres: np.ndarray, visible: np.ndarray) -> np.ndarray:
+def _max_triangulation_angle_deg(
+    pos: np.ndarray, centres: np.ndarray, visible: np.ndarray
+) -> np.ndarray:
     """(m,) largest angle (deg) at each centre between rays to two views that see it; 0 when
     fewer than two do. One batched pass per view (pairs with all later views)."""
     n, m = visible.shape
@@ -419,7 +433,14 @@ def face_colors_views(ev: Evaluation) -> np.ndarray:
     """(m, 4) uint8 RGBA per face by number of seeing views: 0 dark gray, 1 red, 2 orange,
     3 yellow, 4-5 light green, >= 6 green."""
     palette = np.array(
-        [[60, 60, 60], [215, 40, 40], [240, 140, 30], [240, 220, 40], [150, 210, 80], [30, 160, 70]],
+        [
+            [60, 60, 60],
+            [215, 40, 40],
+            [240, 140, 30],
+            [240, 220, 40],
+            [150, 210, 80],
+            [30, 160, 70],
+        ],
         dtype=np.uint8,
     )
     level = np.select([ev.n_views >= 6, ev.n_views >= 4], [5, 4], np.minimum(ev.n_views, 3))
@@ -459,7 +480,9 @@ def write_colored_ply(ev: Evaluation, path: str | Path, colour_by: str = "uncert
     return write_bytes_atomic(path, data)
 
 
-def plot_evaluations(evaluations: Sequence[Evaluation], labels: Sequence[str], path: str | Path) -> Path:
+def plot_evaluations(
+    evaluations: Sequence[Evaluation], labels: Sequence[str], path: str | Path
+) -> Path:
     """A PNG comparing plans: area share by number of views, uncertainty CDF (with each plan's
     expected accuracy), triangulation-angle CDF, and a top view of the camera positions."""
     import matplotlib
@@ -476,7 +499,9 @@ def plot_evaluations(evaluations: Sequence[Evaluation], labels: Sequence[str], p
         c = ev.counted
         levels = np.minimum(ev.n_views, 10)
         share = np.array([ev.percent(c & (levels == j)) for j in range(11)])
-        ax_views.bar(np.arange(11) + (k - (len(evaluations) - 1) / 2) * width, share, width, label=label)
+        ax_views.bar(
+            np.arange(11) + (k - (len(evaluations) - 1) / 2) * width, share, width, label=label
+        )
         seen2 = c & np.isfinite(ev.uncertainty_mm)
         for values, ax in ((ev.uncertainty_mm, ax_unc), (ev.max_triangulation_angle_deg, ax_tri)):
             mask = seen2

@@ -23,11 +23,19 @@ EXAMPLES = ("house", "tower")
 
 def _box(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> trimesh.Trimesh:
     lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
-    return trimesh.creation.box(extents=hi_a - lo_a, transform=trimesh.transformations.translation_matrix((lo_a + hi_a) / 2))
+    return trimesh.creation.box(
+        extents=hi_a - lo_a, transform=trimesh.transformations.translation_matrix((lo_a + hi_a) / 2)
+    )
 
 
 def _gable(
-    axis: str, start: float, end: float, side_lo: float, side_hi: float, eave_z: float, ridge_z: float
+    axis: str,
+    start: float,
+    end: float,
+    side_lo: float,
+    side_hi: float,
+    eave_z: float,
+    ridge_z: float,
 ) -> trimesh.Trimesh:
     """A triangular prism roof whose ridge runs along `axis` ('x' or 'y') from start to end,
     spanning side_lo..side_hi across, from eave_z up to ridge_z at the middle."""

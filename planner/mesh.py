@@ -117,7 +117,11 @@ def validate_mesh(
     flipped, components = _orient_outwards(m)
     log.info(
         "mesh: %d faces (%d degenerate, %d duplicate removed), %d/%d components flipped",
-        len(m.faces), degenerate, duplicates, flipped, components,
+        len(m.faces),
+        degenerate,
+        duplicates,
+        flipped,
+        components,
     )
     report = MeshReport(
         faces_in=faces_in,
@@ -196,7 +200,11 @@ def subdivide(mesh: trimesh.Trimesh, max_edge_m: float) -> tuple[trimesh.Trimesh
 
 
 def _split_faces(
-    faces: np.ndarray, mid: np.ndarray, is_split: np.ndarray, source: np.ndarray, vertices: np.ndarray
+    faces: np.ndarray,
+    mid: np.ndarray,
+    is_split: np.ndarray,
+    source: np.ndarray,
+    vertices: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Split each face (m, 3) by the midpoints `mid` (m, 3) of its marked edges (edge k runs
     from vertex k to vertex k+1); keeps the winding. Returns new faces and their sources."""

@@ -77,7 +77,9 @@ class OrbitPlan:
         }
 
 
-def _ring(hull_xy: np.ndarray, d: float, step_m: float, step_rad: float) -> tuple[np.ndarray, np.ndarray]:
+def _ring(
+    hull_xy: np.ndarray, d: float, step_m: float, step_rad: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Stations on the hull offset by d. hull_xy: (h, 2) CCW. Returns (k, 2) xy and (k,) yaw
     of the inward (looking) direction. Straight parts are measured in metres, arcs in
     radians converted to `step_m / step_rad` metres per radian."""
@@ -134,7 +136,10 @@ def plan_orbit_layout(
     d = max(camera.distance_for_gsd(gsd_m), margin_m)
     w_m = d * camera.width_px / camera.fx_px
     h_m = d * camera.height_px / camera.fy_px
-    pmin, pmax = math.radians(camera.gimbal_pitch_min_deg), math.radians(camera.gimbal_pitch_max_deg)
+    pmin, pmax = (
+        math.radians(camera.gimbal_pitch_min_deg),
+        math.radians(camera.gimbal_pitch_max_deg),
+    )
 
     # facade rings
     ring_step = (1.0 - overlap) * w_m
@@ -179,7 +184,9 @@ def plan_orbit_layout(
     positions = np.concatenate([*ring_pos, grid_pos])
     yaws = np.concatenate([*ring_yaw, np.zeros(len(grid_pos))])
     pitches = np.concatenate([*ring_pitch, np.full(len(grid_pos), nadir)])
-    kind = np.concatenate([np.zeros(k * n_layers, dtype=np.int64), np.ones(len(grid_pos), dtype=np.int64)])
+    kind = np.concatenate(
+        [np.zeros(k * n_layers, dtype=np.int64), np.ones(len(grid_pos), dtype=np.int64)]
+    )
     return OrbitPlan(
         positions_local_m=positions,
         R_world_from_cam=R_world_from_cam_from_yaw_pitch(yaws, pitches),

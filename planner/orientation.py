@@ -24,7 +24,9 @@ def R_world_from_cam_from_yaw_pitch(yaw_rad: np.ndarray, pitch_rad: np.ndarray) 
     return np.stack([x_cam, y_cam, z_cam], axis=2)
 
 
-def yaw_pitch_from_look(look: np.ndarray, yaw_if_vertical_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def yaw_pitch_from_look(
+    look: np.ndarray, yaw_if_vertical_rad: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """(k, 3) viewing directions (local) -> (k,) yaw and (k,) pitch in rad. A vertical view has
     no yaw of its own; it gets `yaw_if_vertical_rad`."""
     look = np.asarray(look, dtype=float).reshape(-1, 3)

@@ -69,41 +69,33 @@ def first_hits(
     return tri, loc
 
 
-def _hash01(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
-    """Deterministic pseudo-random value in [0, 1) per integer lattice point (any shape)."""
-    h = (
-        ix.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
-        ^ iy.astype(np.uint64) * np.uint64(0xC2B2AE3D27D4EB4F)
-        ^ iz.astype(np.uint64) * np.uint64(0x165667B19E3779F9)
-        ^ np.uint64(seed * 0x27D4EB2F165667C5 % (1 << 64))
-    )
-    # splitmix64 finaliser (uint64 arithmetic wraps modulo 2**64)
-    h ^= h >> np.uint64(30)
-    h *= np.uint64(0xBF58476D1CE4E5B9)
-    h ^= h >> np.uint64(27)
-    h *= np.uint64(0x94D049BB133111EB)
-    h ^= h >> np.uint64(31)
-    return (h >> np.uint64(11)).astype(np.float64) / float(1 << 53)
+_LATTICE = 64
+_TABLES = np.random.default_rng(20120201).random((_OCTAVES, _LATTICE, _LATTICE, _LATTICE))
+"""Random lattice values per octave (fixed seed: the texture is the same in every run)."""
+_OFFSETS = np.random.default_rng(20120202).random((_OCTAVES, 3)) * _LATTICE
+"""Per-octave lattice offsets (cells), so octaves' lattices do not line up."""
 
 
-def value_noise(points_local_m: np.ndarray, cell_m: float, seed: int = 0) -> np.ndarray:
+def value_noise(points_local_m: np.ndarray, cell_m: float, octave: int = 0) -> np.ndarray:
     """Smooth value noise in [0, 1) at (k, 3) points with lattice spacing `cell_m` (m).
 
-    Trilinear interpolation of hashed lattice values with a smoothstep fade. Returns (k,).
+    Trilinear interpolation (smoothstep fade) of the random values of octave `octave`'s table,
+    which repeats every `_LATTICE` cells. Returns (k,).
     """
-    q = np.asarray(points_local_m, dtype=np.float64) / cell_m
+    q = np.asarray(points_local_m, dtype=np.float64) / cell_m + _OFFSETS[octave]
     base = np.floor(q)
     f = q - base
     f = f * f * (3.0 - 2.0 * f)
-    i = base.astype(np.int64)
+    i0 = np.mod(base.astype(np.int64), _LATTICE)
+    i1 = np.mod(i0 + 1, _LATTICE)
+    table = _TABLES[octave].ravel()
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    z0, z1 = i0[:, 2], i1[:, 2]
     out = np.zeros(len(q))
-    for dx in (0, 1):
-        wx = f[:, 0] if dx else 1.0 - f[:, 0]
-        for dy in (0, 1):
-            wy = f[:, 1] if dy else 1.0 - f[:, 1]
-            for dz in (0, 1):
-                wz = f[:, 2] if dz else 1.0 - f[:, 2]
-                out += wx * wy * wz * _hash01(i[:, 0] + dx, i[:, 1] + dy, i[:, 2] + dz, seed)
+    for ix, wx in ((i0[:, 0], 1.0 - fx), (i1[:, 0], fx)):
+        for iy, wy in ((i0[:, 1], 1.0 - fy), (i1[:, 1], fy)):
+            row = (ix * _LATTICE + iy) * _LATTICE
+            out += (wx * wy) * ((1.0 - fz) * table[row + z0] + fz * table[row + z1])
     return out
 
 
@@ -118,7 +110,7 @@ def albedo(points_local_m: np.ndarray, cell_m: float) -> np.ndarray:
     weight_sum = 0.0
     for octave in range(_OCTAVES):
         w = 0.6**octave
-        total += w * value_noise(points_local_m, cell_m * 2.0**octave, seed=octave + 1)
+        total += w * value_noise(points_local_m, cell_m * 2.0**octave, octave)
         weight_sum += w
     a = total / weight_sum
     return np.clip(0.5 + (a - 0.5) * 2.6, 0.03, 0.97)

@@ -43,7 +43,9 @@ class Selection:
     reconstructed: np.ndarray  # (n_tris,) 0 no, 1 by condition 1, 2 by condition 2
     reconstructable: np.ndarray  # (n_tris,) bool: seen by >= 2 candidates
     phi: np.ndarray  # (n_tris,) Monte Carlo threshold (m^2), inf where undefined
-    overlap_with_earlier: np.ndarray  # (r,) best overlap of each selected camera with an earlier one
+    overlap_with_earlier: (
+        np.ndarray
+    )  # (r,) best overlap of each selected camera with an earlier one
     stop_reason: str
 
 
@@ -57,7 +59,11 @@ def _jacobian_rows(h: Histograms, pair_idx: np.ndarray, R: np.ndarray, camera: C
 
 
 def monte_carlo_threshold(
-    h: Histograms, R: np.ndarray, camera: Camera, trials: int, rng: np.random.Generator,
+    h: Histograms,
+    R: np.ndarray,
+    camera: Camera,
+    trials: int,
+    rng: np.random.Generator,
     sigma_px: float = 1.0,
 ) -> np.ndarray:
     """(n_tris,) phi(Tc) = mean over `trials` draws of Phi(Tc, one random camera per non-empty
@@ -92,7 +98,7 @@ def select_views(
     camera: Camera,
     *,
     target: float = 0.95,
-    overlap_threshold: float = 0.5,
+    overlap_threshold: float = 0.3,
     grid: tuple[int, int] = (16, 12),
     min_shared: int = 20,
     mc_trials: int = 20,
@@ -122,8 +128,9 @@ def select_views(
     chosen = np.zeros(n_cams, dtype=bool)
     best_overlap = np.zeros(n_cams)
     gx, gy = grid
-    cell = (np.minimum((p.u_px / camera.width_px * gx).astype(np.int64), gx - 1)
-            + gx * np.minimum((p.v_px / camera.height_px * gy).astype(np.int64), gy - 1))
+    cell = np.minimum((p.u_px / camera.width_px * gx).astype(np.int64), gx - 1) + gx * np.minimum(
+        (p.v_px / camera.height_px * gy).astype(np.int64), gy - 1
+    )
     n_cells = gx * gy
     cell_in_new = np.full(n_tris, -1, dtype=np.int64)
 
@@ -131,7 +138,8 @@ def select_views(
         idx = idx[active[idx]]
         active[idx] = False
         np.subtract.at(support, cam[idx], 1) if len(idx) < 4096 else support.__isub__(
-            np.bincount(cam[idx], minlength=n_cams))
+            np.bincount(cam[idx], minlength=n_cams)
+        )
 
     scratch = np.zeros((n_cams, n_cells), dtype=bool)
 
@@ -150,10 +158,12 @@ def select_views(
     while True:
         if selected:
             eligible = ~chosen & (support > 0) & (best_overlap > overlap_threshold)
-            log.debug("support>0: %d, overlap max %.3f among them %.3f", int((support > 0).sum()), float(best_overlap.max()), float(best_overlap[support > 0].max(initial=0)))
             if not eligible.any():
-                stop = ("no camera meets the overlap constraint"
-                        if (~chosen & (support > 0)).any() else "no camera with support left")
+                stop = (
+                    "no camera meets the overlap constraint"
+                    if (~chosen & (support > 0)).any()
+                    else "no camera with support left"
+                )
                 break
             c = int(np.argmax(np.where(eligible, support, -1)))
         else:

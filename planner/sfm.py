@@ -113,7 +113,9 @@ def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.nda
     return s, R, t
 
 
-def covisible_pairs(visible: np.ndarray, min_shared_fraction: float, max_per_view: int) -> np.ndarray:
+def covisible_pairs(
+    visible: np.ndarray, min_shared_fraction: float, max_per_view: int
+) -> np.ndarray:
     """(p, 2) index pairs i < j of views that see common surface points.
 
     visible: (n, m) bool, views x points. A pair qualifies when the points both see are at
@@ -126,7 +128,7 @@ def covisible_pairs(visible: np.ndarray, min_shared_fraction: float, max_per_vie
     count = np.diag(shared).copy()
     np.fill_diagonal(shared, 0.0)
     n = len(shared)
-    ok = (shared >= np.maximum(3.0, min_shared_fraction * np.minimum(count[:, None], count[None, :])))
+    ok = shared >= np.maximum(3.0, min_shared_fraction * np.minimum(count[:, None], count[None, :]))
     score = np.where(ok, shared, -1.0)
     keep = np.zeros((n, n), dtype=bool)
     if n > 1:
@@ -240,7 +242,9 @@ def run_sfm_check(
         if visible is None:
             from pnd_fly.planner.evaluate import evaluate_views
 
-            visible = evaluate_views(pos, rot, camera, mesh, max_angle_deg=pair_max_angle_deg).visible
+            visible = evaluate_views(
+                pos, rot, camera, mesh, max_angle_deg=pair_max_angle_deg
+            ).visible
         pairs = covisible_pairs(visible, min_shared_fraction, max_pairs_per_view)
         pairs_matched = len(pairs)
         report("matching", 0, pairs_matched)
@@ -293,7 +297,9 @@ def run_sfm_check(
     )
 
 
-def _score(models: dict[int, Any], names: list[str], pos: np.ndarray, mesh: trimesh.Trimesh) -> dict[str, Any]:
+def _score(
+    models: dict[int, Any], names: list[str], pos: np.ndarray, mesh: trimesh.Trimesh
+) -> dict[str, Any]:
     """Align the largest model to the planned centres and measure it."""
     empty: dict[str, Any] = {
         "registered": 0,

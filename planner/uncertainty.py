@@ -12,8 +12,12 @@ import numpy as np
 
 
 def projection_jacobian_rows(
-    R_world_from_cam: np.ndarray, x_over_z: np.ndarray, y_over_z: np.ndarray, depth_m: np.ndarray,
-    fx_px: float, fy_px: float,
+    R_world_from_cam: np.ndarray,
+    x_over_z: np.ndarray,
+    y_over_z: np.ndarray,
+    depth_m: np.ndarray,
+    fx_px: float,
+    fy_px: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The two rows (p, 3) each of J = d(u, v)/dX for p camera-point pairs.
 

@@ -27,11 +27,26 @@ if TYPE_CHECKING:
 FORMAT = "pnd-fly-viewpoints"
 VERSION = 1
 _TOP_REQUIRED = (
-    "format", "version", "created_utc", "pnd_fly_version", "frame", "mesh_file",
-    "parameters", "camera", "summary", "viewpoints",
+    "format",
+    "version",
+    "created_utc",
+    "pnd_fly_version",
+    "frame",
+    "mesh_file",
+    "parameters",
+    "camera",
+    "summary",
+    "viewpoints",
 )
 _TOP_OPTIONAL = ("georef", "launch_local_m", "method")
-_VP_REQUIRED = ("id", "position_local_m", "R_world_from_cam", "yaw_deg", "gimbal_pitch_deg", "triangle")
+_VP_REQUIRED = (
+    "id",
+    "position_local_m",
+    "R_world_from_cam",
+    "yaw_deg",
+    "gimbal_pitch_deg",
+    "triangle",
+)
 _VP_GEO = ("lat_deg", "lon_deg", "alt_rel_m", "alt_amsl_m", "heading_deg")
 _VP_OPTIONAL = ("support", "distance_m", *_VP_GEO)
 
@@ -122,12 +137,16 @@ class ViewpointSet:
 
     def R_world_from_cam(self) -> np.ndarray:
         """(n, 3, 3) camera-to-local rotations (columns: x right, y down, z forward)."""
-        return np.array([v.R_world_from_cam for v in self.viewpoints], dtype=float).reshape(-1, 3, 3)
+        return np.array([v.R_world_from_cam for v in self.viewpoints], dtype=float).reshape(
+            -1, 3, 3
+        )
 
     def by_id(self) -> dict[int, Viewpoint]:
         return {v.id: v for v in self.viewpoints}
 
-    def with_georef(self, georef: Georef, launch_local_m: tuple[float, float, float]) -> ViewpointSet:
+    def with_georef(
+        self, georef: Georef, launch_local_m: tuple[float, float, float]
+    ) -> ViewpointSet:
         """A copy with lat/lon/heights/heading filled in from `georef` (relative to the launch)."""
         pos = self.positions_local_m()
         launch = np.asarray(launch_local_m, dtype=float)
@@ -135,7 +154,7 @@ class ViewpointSet:
         alt_rel = georef.alt_rel_from_local(pos, launch)
         amsl = georef.amsl_from_local(pos)
         yaw = np.radians([v.yaw_deg for v in self.viewpoints])
-        heading = georef.heading_deg_from_local_yaw(yaw)
+        heading = georef.heading_deg_from_local_yaw(yaw, pos)
         vps = tuple(
             replace(
                 v,
@@ -143,11 +162,13 @@ class ViewpointSet:
                 lon_deg=float(llh[i, 1]),
                 alt_rel_m=round(float(alt_rel[i]), 4),
                 alt_amsl_m=None if amsl is None else round(float(amsl[i]), 4),
-                heading_deg=round(float(heading[i]), 4),
+                heading_deg=round(float(heading[i]), 4) % 360.0,
             )
             for i, v in enumerate(self.viewpoints)
         )
-        return replace(self, viewpoints=vps, georef=georef, launch_local_m=tuple(map(float, launch)))  # type: ignore[arg-type]
+        return replace(
+            self, viewpoints=vps, georef=georef, launch_local_m=tuple(map(float, launch))
+        )  # type: ignore[arg-type]
 
     def to_json(self, directory: Path) -> dict[str, Any]:
         try:

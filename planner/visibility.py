@@ -49,7 +49,11 @@ def first_hit_distance(
 
 
 def segment_clear(
-    mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, targets: np.ndarray, intersector=None
+    mesh: trimesh.Trimesh,
+    points: np.ndarray,
+    normals: np.ndarray,
+    targets: np.ndarray,
+    intersector=None,
 ) -> np.ndarray:
     """(n,) True where the segment from surface point `points` (lifted along its `normals`)
     to `targets` crosses no part of the mesh."""
@@ -142,4 +146,6 @@ def visible_pairs(
         return Pairs(e.astype(int), e.astype(int), e, e, e, e, 0)
     cam, tri, angle, u, v, z = (np.concatenate(x) for x in zip(*parts, strict=True))
     clear = segment_clear(mesh, centres[tri], normals[tri], positions[cam], intersector)
-    return Pairs(cam[clear], tri[clear], angle[clear], u[clear], v[clear], z[clear], n_tested=len(cam))
+    return Pairs(
+        cam[clear], tri[clear], angle[clear], u[clear], v[clear], z[clear], n_tested=len(cam)
+    )

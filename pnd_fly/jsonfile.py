@@ -73,12 +73,12 @@ def read_json(path: str | Path) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", path) from None
+        raise InputError(
+            f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", path
+        ) from None
 
 
-def read_versioned(
-    path: str | Path, fmt: str, versions: Iterable[int]
-) -> dict[str, Any]:
+def read_versioned(path: str | Path, fmt: str, versions: Iterable[int]) -> dict[str, Any]:
     """Read a JSON object file of kind `fmt` and check its `format` and `version` fields."""
     data = read_json(path)
     check_versioned(data, fmt, versions, path)
@@ -93,9 +93,7 @@ def check_versioned(
     if not isinstance(data, dict):
         raise InputError(f"expected a JSON object of format '{fmt}'", path)
     if data.get("format") != fmt:
-        raise InputError(
-            f"not a '{fmt}' file (format field is {data.get('format')!r})", path
-        )
+        raise InputError(f"not a '{fmt}' file (format field is {data.get('format')!r})", path)
     if data.get("version") not in versions:
         raise InputError(
             f"unsupported {fmt} version {data.get('version')!r} (this pnd-fly reads {', '.join(map(str, versions))})",

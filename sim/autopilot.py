@@ -133,7 +133,9 @@ class Autopilot:
         hn, he, hd = self.home_ned_m
         return n - hn, e - he, d - hd
 
-    def nav_from_wgs84(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+    def nav_from_wgs84(
+        self, lat_deg: float, lon_deg: float, alt_amsl_m: float
+    ) -> tuple[float, float, float]:
         n, e, d = self.home.ned_from_wgs84(lat_deg, lon_deg, alt_amsl_m)
         hn, he, hd = self.home_ned_m
         return n - hn, e - he, d - hd
@@ -265,7 +267,9 @@ class Autopilot:
             self.text(SEV_CRITICAL, "Takeoff denied: disarmed")
             return MAV_RESULT_DENIED
         if alt_amsl_m is not None and math.isfinite(alt_amsl_m):
-            self._takeoff_alt_m = -self.nav_from_wgs84(self.home.lat_deg, self.home.lon_deg, alt_amsl_m)[2]
+            self._takeoff_alt_m = -self.nav_from_wgs84(
+                self.home.lat_deg, self.home.lon_deg, alt_amsl_m
+            )[2]
         else:
             self._takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
         n, e, _ = self.nav_ned_m()
@@ -286,7 +290,9 @@ class Autopilot:
         ret_alt = self.params["RTL_RETURN_ALT"]
         cone = self.params["RTL_CONE_ANG"]
         if cone > 0:
-            ret_alt = min(ret_alt, max(self.params["RTL_DESCEND_ALT"], dist / math.tan(math.radians(cone))))
+            ret_alt = min(
+                ret_alt, max(self.params["RTL_DESCEND_ALT"], dist / math.tan(math.radians(cone)))
+            )
         self._rtl_alt_m = max(-d, ret_alt)
         self.text(SEV_INFO, f"RTL: start return at {-d:.0f} m ({self._rtl_alt_m:.0f} m above home)")
         return MAV_RESULT_ACCEPTED
@@ -400,7 +406,9 @@ class Autopilot:
             n0, e0, _ = self.nav_ned_m()
             n, e = n0, e0
             acc = 1.0
-        self._target = _NavTarget(n, e, d, acc, yaw, hold, self._end_speed(seq, (n, e, d), hold, yaw))
+        self._target = _NavTarget(
+            n, e, d, acc, yaw, hold, self._end_speed(seq, (n, e, d), hold, yaw)
+        )
 
     def _hold_ned_here(self) -> tuple[float, float, float]:
         return self.nav_ned_m()
@@ -412,7 +420,10 @@ class Autopilot:
         it = self.items[seq]
         if it.command != 16 or hold > 0 or yaw is not None:
             return 0.0
-        nxt = next((j for j in range(seq + 1, len(self.items)) if self.items[j].command in NAV_COMMANDS), None)
+        nxt = next(
+            (j for j in range(seq + 1, len(self.items)) if self.items[j].command in NAV_COMMANDS),
+            None,
+        )
         if nxt is None or self.items[nxt].command != 16:
             return 0.0
         # a DO item between two waypoints (gimbal, photo) makes PX4 stop? no: it passes.
@@ -544,7 +555,11 @@ class Autopilot:
         elif tgt.yaw_rad is not None:
             yaw_cmd = tgt.yaw_rad
         if self._phase == "approach":
-            alt_rad = self.params["NAV_MC_ALT_RAD"] if it.command != 22 else max(1.0, self.params["NAV_MC_ALT_RAD"])
+            alt_rad = (
+                self.params["NAV_MC_ALT_RAD"]
+                if it.command != 22
+                else max(1.0, self.params["NAV_MC_ALT_RAD"])
+            )
             if dh <= tgt.acc_radius_m and dv <= alt_rad:
                 self._phase = "yaw" if tgt.yaw_rad is not None else "hold"
                 self._phase_t_s = self.t_s
@@ -604,7 +619,9 @@ class Autopilot:
         flying = self.armed and (self.landed_state != LANDED_ON_GROUND or v_cmd[2] < -0.05)
         step_point_mass(s, dt_s, v_cmd, yaw_cmd, self.wind.velocity_ne_mps(), lim, flying)
         self._dist_m += math.hypot(s.n_m - n0, s.e_m - e0)
-        self.battery.step(dt_s, self.armed, not s.on_ground, s.speed_h_mps(), self.params["SIM_HOVER_CUR"])
+        self.battery.step(
+            dt_s, self.armed, not s.on_ground, s.speed_h_mps(), self.params["SIM_HOVER_CUR"]
+        )
         self._landing_logic()
         self._camera_timers()
 
@@ -616,7 +633,11 @@ class Autopilot:
         vz_override: float | None = None
         m = self.mode
         if m == modes.MISSION and self.mission_state == MISSION_STATE_ACTIVE:
-            if self.current_seq < len(self.items) and self.items[self.current_seq].command == 21 and self._phase == "land":
+            if (
+                self.current_seq < len(self.items)
+                and self.items[self.current_seq].command == 21
+                and self._phase == "land"
+            ):
                 vz_override = self._land_speed()
                 n, e, _ = self._target_xy_or_here()
                 tgt = _NavTarget(n, e, 0.0, 1.0, None, 0.0)
@@ -662,9 +683,15 @@ class Autopilot:
 
     def _land_speed(self) -> float:
         h = -self.nav_ned_m()[2]
-        return self.params["MPC_LAND_SPEED"] if h < self.params["MPC_LAND_ALT2"] else self.params["MPC_Z_V_AUTO_DN"]
+        return (
+            self.params["MPC_LAND_SPEED"]
+            if h < self.params["MPC_LAND_ALT2"]
+            else self.params["MPC_Z_V_AUTO_DN"]
+        )
 
-    def _velocity_to(self, tgt: _NavTarget, vz_override: float | None) -> tuple[float, float, float]:
+    def _velocity_to(
+        self, tgt: _NavTarget, vz_override: float | None
+    ) -> tuple[float, float, float]:
         n, e, d = self.nav_ned_m()
         dn, de, dd = tgt.n_m - n, tgt.e_m - e, tgt.d_m - d
         dh = math.hypot(dn, de)
@@ -677,7 +704,11 @@ class Autopilot:
         if vz_override is not None:
             vd = vz_override
         else:
-            up = self.params["MPC_TKO_SPEED"] if self.landed_state == LANDED_TAKEOFF else self.params["MPC_Z_V_AUTO_UP"]
+            up = (
+                self.params["MPC_TKO_SPEED"]
+                if self.landed_state == LANDED_TAKEOFF
+                else self.params["MPC_Z_V_AUTO_UP"]
+            )
             vd = max(-up, min(self.params["MPC_Z_V_AUTO_DN"], 1.0 * dd))
         return vn, ve, vd
 

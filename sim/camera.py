@@ -63,7 +63,9 @@ class CaptureRecord:
     pose: CapturePose
 
 
-def q_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
+def q_from_euler(
+    roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[float, float, float, float]:
     """ZYX Euler angles -> quaternion (w, x, y, z)."""
     cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
     cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
@@ -159,13 +161,12 @@ class MavlinkCamera:
             after = self._capture_status
         elif cmd == mavlink.MAV_CMD_IMAGE_START_CAPTURE:
             count = int(msg.param3) if math.isfinite(msg.param3) else 1
-            n = 1 if count <= 1 else count
-            after = lambda: [self.capture(-1) for _ in range(n)] and None  # noqa: E731
+            after = self._capture_series(1 if count <= 1 else count)
         elif cmd == mavlink.MAV_CMD_IMAGE_STOP_CAPTURE:
             pass
         elif cmd == mavlink.MAV_CMD_DO_DIGICAM_CONTROL:
             if math.isfinite(p5) and round(p5) == 1:
-                after = lambda: self.capture(-1) and None  # noqa: E731
+                after = self._capture_series(1)
         elif cmd in (mavlink.MAV_CMD_SET_CAMERA_MODE, 531, 532, 511, 2004, 2005):
             pass
         else:
@@ -178,6 +179,13 @@ class MavlinkCamera:
         if after is not None:
             after()
         return True
+
+    def _capture_series(self, n: int) -> Callable[[], None]:
+        def run() -> None:
+            for _ in range(n):
+                self.capture(-1)
+
+        return run
 
     def _requested(self, msg_id: int) -> Callable[[], None] | None:
         return {
@@ -286,7 +294,7 @@ class Px4Camera:
         self._peer = addr
         try:
             msgs = self._parser.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - a garbled datagram must not stop the camera
+        except Exception:
             return
         for msg in msgs:
             t = msg.get_type()

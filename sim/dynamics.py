@@ -163,7 +163,9 @@ class Battery:
         r = self.remaining
         return self.cells * (self.v_empty + (self.v_charged - self.v_empty) * r)
 
-    def step(self, dt_s: float, armed: bool, in_air: bool, speed_mps: float, hover_a: float) -> None:
+    def step(
+        self, dt_s: float, armed: bool, in_air: bool, speed_mps: float, hover_a: float
+    ) -> None:
         if not armed:
             self.current_a = 0.5
         elif not in_air:

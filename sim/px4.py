@@ -169,5 +169,3 @@ def px4_dir_from_env() -> Path | None:
     """PND_FLY_PX4_DIR, if set (used by tests marked px4)."""
     d = os.environ.get("PND_FLY_PX4_DIR")
     return Path(d) if d else None
-
-

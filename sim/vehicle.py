@@ -41,14 +41,26 @@ from pnd_fly.sim.autopilot import (
     SEV_INFO,
     Autopilot,
 )
-from pnd_fly.sim.camera import CAMERA_COMPONENT_ID, CapturePose, CaptureRecord, MavlinkCamera, q_from_euler
+from pnd_fly.sim.camera import (
+    CAMERA_COMPONENT_ID,
+    CapturePose,
+    CaptureRecord,
+    MavlinkCamera,
+    q_from_euler,
+)
 from pnd_fly.sim.config import SimConfig
 from pnd_fly.sim.dynamics import Battery, Wind, WindParams
 from pnd_fly.sim.faults import Faults, TimedFault
 from pnd_fly.sim.frames import HomeFrame
 from pnd_fly.sim.gps import GpsErrorModel
 from pnd_fly.sim.mission_protocol import MissionItem, MissionServer
-from pnd_fly.sim.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, ParamStore, decode_value, encode_value
+from pnd_fly.sim.params import (
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    ParamStore,
+    decode_value,
+    encode_value,
+)
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +106,7 @@ _STREAMS: dict[str, tuple[float, float, float | None]] = {
 
 def _i(value: float, default: int = 0) -> int:
     """Command parameter as int; NaN (MAVSDK's "unused") -> default."""
-    return int(round(value)) if math.isfinite(value) else default
+    return round(value) if math.isfinite(value) else default
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -121,11 +133,15 @@ class SimVehicle:
         self.gps = GpsErrorModel(rng, enabled=config.gps_error)
         wind = Wind(WindParams(config.wind_ne_mps, config.gust_sigma_mps), rng)
         p = self.params
-        battery = Battery(p["BAT1_CAPACITY"], int(p["BAT1_N_CELLS"]), p["BAT1_V_CHARGED"], p["BAT1_V_EMPTY"])
+        battery = Battery(
+            p["BAT1_CAPACITY"], int(p["BAT1_N_CELLS"]), p["BAT1_V_CHARGED"], p["BAT1_V_EMPTY"]
+        )
         self.ap = Autopilot(self.params, self.home, self.gps, wind, battery)
         self.ap.refuse_mission_next = faults.mission_refusal
         self._mav = mavlink.MAVLink(None, srcSystem=config.system_id, srcComponent=1)
-        self._mav_cam = mavlink.MAVLink(None, srcSystem=config.system_id, srcComponent=CAMERA_COMPONENT_ID)
+        self._mav_cam = mavlink.MAVLink(
+            None, srcSystem=config.system_id, srcComponent=CAMERA_COMPONENT_ID
+        )
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
         self.mission = MissionServer(self._mav, self._send, self._on_mission_changed)
@@ -286,9 +302,7 @@ class SimVehicle:
                 and ap.first_arm_t_s is not None
                 and ap.t_s >= ap.first_arm_t_s + tr.after_arm_s
             ) or (
-                tr.item_seq is not None
-                and ap.mission_state == 3
-                and ap.current_seq >= tr.item_seq
+                tr.item_seq is not None and ap.mission_state == 3 and ap.current_seq >= tr.item_seq
             )
             if not fire:
                 continue
@@ -405,7 +419,7 @@ class SimVehicle:
             return
         try:
             msgs = self._parser.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001 - garbage on the link must not stop the vehicle
+        except Exception:
             return
         now = time.monotonic()
         for msg in msgs:
@@ -503,7 +517,12 @@ class SimVehicle:
             if math.isfinite(yaw):
                 ap.gimbal_yaw_deg = yaw
             result = MAV_RESULT_ACCEPTED
-        elif cmd in (mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_DO_SET_HOME, mavlink.MAV_CMD_IMAGE_STOP_CAPTURE):
+        elif cmd in (
+            mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            mavlink.MAV_CMD_DO_SET_HOME,
+            mavlink.MAV_CMD_IMAGE_STOP_CAPTURE,
+        ):
             result = MAV_RESULT_ACCEPTED
         elif cmd == mavlink.MAV_CMD_IMAGE_START_CAPTURE:
             # addressed to the autopilot: PX4 (TRIG_MODE > 0) triggers the camera itself
@@ -520,7 +539,11 @@ class SimVehicle:
             result, after = MAV_RESULT_ACCEPTED, self._send_autopilot_version
         elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
             result, after = MAV_RESULT_ACCEPTED, self._send_home
-        self._send(self._mav.command_ack_encode(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        self._send(
+            self._mav.command_ack_encode(
+                cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
         if after is not None:
             after()
         self._drain_events()
@@ -594,10 +617,17 @@ class SimVehicle:
             base |= MAV_MODE_FLAG_AUTO_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED
         if ap.armed:
             base |= MAV_MODE_FLAG_SAFETY_ARMED
-        state = MAV_STATE_ACTIVE if ap.armed else (MAV_STATE_STANDBY if ap.home_set else MAV_STATE_BOOT)
+        state = (
+            MAV_STATE_ACTIVE if ap.armed else (MAV_STATE_STANDBY if ap.home_set else MAV_STATE_BOOT)
+        )
         self._send(
             self._mav.heartbeat_encode(
-                MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, base, modes.custom_mode_from_mode(ap.mode), state, 3
+                MAV_TYPE_QUADROTOR,
+                MAV_AUTOPILOT_PX4,
+                base,
+                modes.custom_mode_from_mode(ap.mode),
+                state,
+                3,
             )
         )
 
@@ -612,7 +642,7 @@ class SimVehicle:
         self._send(
             self._mav.sys_status_encode(
                 _SENSORS_PRESENT, _SENSORS_PRESENT, health, 300,
-                int(b.voltage_v() * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
+                int(b.voltage_v() * 1000), int(b.current_a * 100), round(b.remaining * 100),
                 0, 0, 0, 0, 0, 0,
             )
         )  # fmt: skip
@@ -634,7 +664,7 @@ class SimVehicle:
         self._send(
             self._mav.battery_status_encode(
                 0, 1, 3, 32767, cells, int(b.current_a * 100), int(b.consumed_mah), -1,
-                int(round(r * 100)), t_rem, charge, [0, 0, 0, 0], 0, 0,
+                round(r * 100), t_rem, charge, [0, 0, 0, 0], 0, 0,
             )
         )  # fmt: skip
 
@@ -686,7 +716,7 @@ class SimVehicle:
         s = ap.truth
         n, e, d = ap.nav_ned_m()
         lat, lon, alt = self.estimated_position()
-        hdg = int(round(math.degrees(s.yaw_rad) % 360.0 * 100)) % 36000
+        hdg = round(math.degrees(s.yaw_rad) % 360.0 * 100) % 36000
         self._send(
             self._mav.global_position_int_encode(
                 self._boot_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
@@ -694,14 +724,18 @@ class SimVehicle:
             )
         )  # fmt: skip
         self._send(
-            self._mav.local_position_ned_encode(self._boot_ms(), n, e, d, s.vn_mps, s.ve_mps, s.vd_mps)
+            self._mav.local_position_ned_encode(
+                self._boot_ms(), n, e, d, s.vn_mps, s.ve_mps, s.vd_mps
+            )
         )
 
     def _send_attitude(self) -> None:
         s = self.ap.truth
         roll, pitch = s.roll_pitch_rad()
         self._send(
-            self._mav.attitude_encode(self._boot_ms(), roll, pitch, s.yaw_rad, 0.0, 0.0, s.yaw_rate_radps)
+            self._mav.attitude_encode(
+                self._boot_ms(), roll, pitch, s.yaw_rad, 0.0, 0.0, s.yaw_rate_radps
+            )
         )
 
     def _send_sim_state(self) -> None:
@@ -750,7 +784,7 @@ class SimThread:
         asyncio.set_event_loop(self._loop)
         try:
             self._loop.run_until_complete(self._serve())
-        except BaseException as exc:  # noqa: BLE001 - reported to the starting thread
+        except BaseException as exc:
             self._error = exc
             self._ready.set()
         finally:
@@ -787,11 +821,11 @@ class SimThread:
     # conveniences mirroring SimVehicle
     @property
     def truth(self) -> np.ndarray:
-        return self.call(lambda v: v.truth)  # type: ignore[no-any-return]
+        return self.call(lambda v: v.truth)
 
     @property
     def captures(self) -> list[CaptureRecord]:
-        return self.call(lambda v: v.captures)  # type: ignore[no-any-return]
+        return self.call(lambda v: v.captures)
 
     def inject(self, faults: Faults | str) -> None:
         self.call(lambda v: v.inject(faults))

@@ -575,3 +575,26 @@ def test_dry_run_log_reports_nothing_flown_and_no_refly(tmp_path: Path, mission:
     assert res.refly_dir is None and not (tmp_path / "r" / "refly").exists()
     for name in ("top_view", "altitude", "error_along_flight", "error_hist"):
         assert png_size(res.files[name].read_bytes()) == (800, 600)
+
+
+def test_report_of_a_refly_flight_never_clobbers_the_flown_folder(
+    tmp_path: Path, mission: Path
+) -> None:
+    """Fly the re-fly (its log in refly/logs/), then report into the same folder again."""
+    write_report(write_log(tmp_path / "f.jsonl", mission), tmp_path / "r")
+    refly = tmp_path / "r" / "refly"
+    log2 = refly / "logs" / "sortie_01.jsonl"
+    with FlightLogWriter(log2, planned_header(refly, [11, 13, 14]), fsync=False) as w:
+        capture(w, 11, PLANNED[11][0], 1.0, heading_deg=350.0, gimbal_pitch_deg=-20.0)
+        w.write("end", t_s=2.0, status="aborted", captured=[11], remaining=[13, 14])
+    before = {p.name: p.read_bytes() for p in refly.iterdir() if p.is_file()}
+    res = write_report(log2, tmp_path / "r")
+    assert "not written" in res.summary["refly"]["status"]
+    assert {p.name: p.read_bytes() for p in refly.iterdir() if p.is_file()} == before
+    assert log2.is_file()
+    # into its own folder, the re-fly of the re-fly has exactly what is left
+    res2 = write_report(log2, tmp_path / "r2")
+    assert res2.refly_ids == (13, 14)
+    assert [
+        v.id for v in ViewpointSet.load(tmp_path / "r2" / "refly" / "viewpoints.json").viewpoints
+    ] == [13, 14]

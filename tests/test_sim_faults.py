@@ -8,12 +8,11 @@ import math
 import time
 
 import pytest
+from test_sim_mavsdk import connected, free_udp_port, survey_items, wait_health
 
 from pnd_fly.errors import InputError
 from pnd_fly.sim import Faults, SimConfig, SimVehicle
 from pnd_fly.sim.faults import Trigger
-
-from test_sim_mavsdk import HOME, connected, free_udp_port, survey_items, wait_health
 
 
 def test_fault_spec_parse_and_round_trip() -> None:
@@ -30,7 +29,16 @@ def test_fault_spec_parse_and_round_trip() -> None:
 
 @pytest.mark.parametrize(
     "bad",
-    ["nonsense", "link_loss", "link_loss@5", "battery_low@5:3", "camera_fail:x", "reject_upload@3", "gps_degrade@-1:3", "link_loss@5:0"],
+    [
+        "nonsense",
+        "link_loss",
+        "link_loss@5",
+        "battery_low@5:3",
+        "camera_fail:x",
+        "reject_upload@3",
+        "gps_degrade@-1:3",
+        "link_loss@5:0",
+    ],
 )
 def test_fault_spec_errors(bad: str) -> None:
     with pytest.raises(InputError):
@@ -49,7 +57,9 @@ async def test_reject_upload_then_accept() -> None:
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync, MissionRawError
 
     port = free_udp_port()
-    async with SimVehicle(SimConfig(gcs_port=port, speed=20, seed=1, faults="reject_upload")) as sim:
+    async with SimVehicle(
+        SimConfig(gcs_port=port, speed=20, seed=1, faults="reject_upload")
+    ) as sim:
         async with connected(port) as system:
             await wait_health(system)
             mission = MissionRawAsync(system)
@@ -65,7 +75,9 @@ async def test_upload_timeout() -> None:
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync, MissionRawError
 
     port = free_udp_port()
-    async with SimVehicle(SimConfig(gcs_port=port, speed=20, seed=1, faults="upload_timeout")) as sim:
+    async with SimVehicle(
+        SimConfig(gcs_port=port, speed=20, seed=1, faults="upload_timeout")
+    ) as sim:
         async with connected(port) as system:
             await wait_health(system)
             mission = MissionRawAsync(system)
@@ -94,18 +106,23 @@ async def test_camera_fail_and_error() -> None:
 
 
 async def test_mission_refusal_disarms_then_retry_flies() -> None:
-    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     port = free_udp_port()
-    async with SimVehicle(SimConfig(gcs_port=port, speed=20, seed=3, faults="mission_refusal")) as sim:
+    async with SimVehicle(
+        SimConfig(gcs_port=port, speed=20, seed=3, faults="mission_refusal")
+    ) as sim:
         async with connected(port) as system:
             await wait_health(system)
             await MissionRawAsync(system).upload_mission(survey_items(1))
             await _arm_and_start(system)  # returns without error, as on PX4
             await sim.wait_for(lambda: not sim.ap.armed, 5.0)
             assert sim.ap.mode != (4, 4)
-            assert any("Switching to Mission is currently not available" in t for _, _, t in sim.statustexts)
+            assert any(
+                "Switching to Mission is currently not available" in t
+                for _, _, t in sim.statustexts
+            )
             fm = await TelemetryAsync(system).flight_mode()
             assert fm.name != "MISSION"
             await _arm_and_start(system)
@@ -116,7 +133,9 @@ async def test_battery_low_returns_to_launch() -> None:
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
     port = free_udp_port()
-    async with SimVehicle(SimConfig(gcs_port=port, speed=40, seed=4, faults="battery_low@item4")) as sim:
+    async with SimVehicle(
+        SimConfig(gcs_port=port, speed=40, seed=4, faults="battery_low@item4")
+    ) as sim:
         async with connected(port) as system:
             await wait_health(system)
             await MissionRawAsync(system).upload_mission(survey_items(3))
@@ -132,7 +151,9 @@ async def test_link_loss_silences_both_ways_and_mission_continues() -> None:
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
     port = free_udp_port()
-    async with SimVehicle(SimConfig(gcs_port=port, speed=20, seed=5, faults="link_loss@item4:30")) as sim:
+    async with SimVehicle(
+        SimConfig(gcs_port=port, speed=20, seed=5, faults="link_loss@item4:30")
+    ) as sim:
         async with connected(port) as system:
             await wait_health(system)
             await MissionRawAsync(system).upload_mission(survey_items(3))
@@ -159,7 +180,9 @@ async def test_link_loss_silences_both_ways_and_mission_continues() -> None:
 
 
 async def test_link_loss_with_dll_action_returns() -> None:
-    cfg = SimConfig(gcs_port=free_udp_port(), speed=40, seed=5, params={"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5})
+    cfg = SimConfig(
+        gcs_port=free_udp_port(), speed=40, seed=5, params={"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 5}
+    )
     async with SimVehicle(cfg) as sim:
         from pnd_fly.sim.mission_protocol import MissionItem
 
@@ -187,5 +210,19 @@ async def test_gps_degrade_reported_and_truth_apart() -> None:
 
 
 def _fields(it: object) -> dict[str, object]:
-    names = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z", "mission_type")
+    names = (
+        "seq",
+        "frame",
+        "command",
+        "current",
+        "autocontinue",
+        "param1",
+        "param2",
+        "param3",
+        "param4",
+        "x",
+        "y",
+        "z",
+        "mission_type",
+    )
     return {n: getattr(it, n) for n in names}

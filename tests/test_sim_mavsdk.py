@@ -23,7 +23,9 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def raw_item(seq: int, command: int, frame: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, lat=0.0, lon=0.0, z=0.0):
+def raw_item(
+    seq: int, command: int, frame: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, lat=0.0, lon=0.0, z=0.0
+):
     from mavsdk.asyncio.plugins.mission_raw import MissionItem
 
     glob = frame in (0, 3, 6)
@@ -40,7 +42,9 @@ def survey_items(n_views: int = 3):
     for k in range(n_views):
         lat, lon, _ = home.wgs84_from_ned(15.0 * math.cos(k), 15.0 * math.sin(k) + 5 * k, 0.0)
         seq = len(items)
-        items.append(raw_item(seq, 16, 3, p1=0.5, p2=1.0, p4=(90.0 * k) % 360, lat=lat, lon=lon, z=12.0 + k))
+        items.append(
+            raw_item(seq, 16, 3, p1=0.5, p2=1.0, p4=(90.0 * k) % 360, lat=lat, lon=lon, z=12.0 + k)
+        )
         items.append(raw_item(seq + 1, 1000, 2, p1=-20.0 - 10 * k, p2=0.0))
         items.append(raw_item(seq + 2, 2000, 2, p1=0, p2=0, p3=1, p4=k + 1))
     items.append(raw_item(len(items), 20, 2))
@@ -93,7 +97,21 @@ async def test_mavsdk_flies_survey_mission() -> None:
             items = survey_items(3)
             await mission.upload_mission(items)
             down = await mission.download_mission()
-            key = lambda it: (it.seq, it.frame, it.command, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z)  # noqa: E731
+
+            def key(it):
+                return (
+                    it.seq,
+                    it.frame,
+                    it.command,
+                    it.param1,
+                    it.param2,
+                    it.param3,
+                    it.param4,
+                    it.x,
+                    it.y,
+                    it.z,
+                )
+
             assert [key(a) for a in down] == [key(b) for b in items]
 
             direct = MavlinkDirectAsync(system)
@@ -139,7 +157,7 @@ async def test_mavsdk_flies_survey_mission() -> None:
             assert len(captured) == 3, captured
             assert progress and progress[-1][1] == len(items)
             lat, lon, alt = sim.true_position()
-            n, e, d = sim.home.ned_from_wgs84(lat, lon, alt)
+            n, e, _d = sim.home.ned_from_wgs84(lat, lon, alt)
             assert math.hypot(n, e) < 5.0  # RTL lands near home (GPS bias included)
             assert sim.truth.shape[1] == 4
     assert time.monotonic() - t0 < 20
@@ -161,8 +179,9 @@ async def test_mavsdk_actions_params_camera() -> None:
             await param.set_param_float("MIS_TAKEOFF_ALT", 8.0)
             await param.set_param_int("NAV_DLL_ACT", 0)
             assert sim.params["MIS_TAKEOFF_ALT"] == 8.0
-            async def first(gen, cond, timeout_s: float = 8.0):  # type: ignore[no-untyped-def]
-                async def _f():  # type: ignore[no-untyped-def]
+
+            async def first(gen, cond, timeout_s: float = 8.0):
+                async def _f():
                     async with contextlib.aclosing(gen) as it:
                         async for v in it:
                             if cond(v):
@@ -200,7 +219,9 @@ async def test_mavsdk_actions_params_camera() -> None:
             assert info.position.relative_altitude_m == pytest.approx(8.0, abs=1.5)  # type: ignore[attr-defined]
 
             await action.goto_location(HOME[0] + 1e-4, HOME[1], HOME[2] + 10.0, 0.0)
-            await sim.wait_for(lambda: sim.home.ned_from_wgs84(*sim.estimated_position())[0] > 9.0, 8.0)
+            await sim.wait_for(
+                lambda: sim.home.ned_from_wgs84(*sim.estimated_position())[0] > 9.0, 8.0
+            )
             await action.hold()
             await first(tel.subscribe_flight_mode(), lambda fm: fm.name == "HOLD")
             await action.return_to_launch()

@@ -42,7 +42,9 @@ class RawGcs:
             self.peer = addr
             yield from self.parser.parse_buffer(data) or []
 
-    def wait(self, mtype: str, cond: Callable[[Any], bool] = lambda m: True, timeout_s: float = 3.0) -> Any:
+    def wait(
+        self, mtype: str, cond: Callable[[Any], bool] = lambda m: True, timeout_s: float = 3.0
+    ) -> Any:
         for m in self.recv(timeout_s):
             if m.get_type() == mtype and cond(m):
                 return m
@@ -73,7 +75,9 @@ def gcs_sim() -> Iterator[tuple[RawGcs, SimThread]]:
         gcs.close()
 
 
-def item(seq: int, command: int = 16, frame: int = 3, lat: float = 47.0708, z: float = 10.0, mt: int = 0) -> Any:
+def item(
+    seq: int, command: int = 16, frame: int = 3, lat: float = 47.0708, z: float = 10.0, mt: int = 0
+) -> Any:
     m = mavlink.MAVLink(None)
     return m.mission_item_int_encode(
         1, 1, seq, frame, command, 0, 1, 0.0, 1.0, 0.0, float("nan"),
@@ -97,7 +101,9 @@ def test_custom_mode_encoding() -> None:
     assert mode_from_custom_mode(custom_mode_from_mode((3, 0))) == (3, 0)
 
 
-def test_upload_out_of_order_and_duplicate_items_are_re_requested(gcs_sim: tuple[RawGcs, SimThread]) -> None:
+def test_upload_out_of_order_and_duplicate_items_are_re_requested(
+    gcs_sim: tuple[RawGcs, SimThread],
+) -> None:
     gcs, sim = gcs_sim
     gcs.send(gcs.mav.mission_count_encode(1, 1, 3, 0))
     assert gcs.wait("MISSION_REQUEST_INT").seq == 0
@@ -127,7 +133,9 @@ def test_missing_item_is_requested_again_after_timeout(gcs_sim: tuple[RawGcs, Si
     assert gcs.wait("MISSION_ACK").type == mavlink.MAV_MISSION_ACCEPTED
 
 
-def test_download_with_float_requests_and_invalid_sequence(gcs_sim: tuple[RawGcs, SimThread]) -> None:
+def test_download_with_float_requests_and_invalid_sequence(
+    gcs_sim: tuple[RawGcs, SimThread],
+) -> None:
     gcs, _ = gcs_sim
     gcs.send(gcs.mav.mission_count_encode(1, 1, 2, 0))
     gcs.wait("MISSION_REQUEST_INT")
@@ -188,7 +196,10 @@ def test_mode_commands_and_mission_current(gcs_sim: tuple[RawGcs, SimThread]) ->
     gcs.send(gcs.mav.mission_set_current_encode(1, 1, 1))
     assert gcs.wait("MISSION_CURRENT", lambda m: m.seq == 1).total == 2
     assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 4) == mavlink.MAV_RESULT_ACCEPTED
-    hb = gcs.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and mode_from_custom_mode(m.custom_mode) == (4, 4))
+    hb = gcs.wait(
+        "HEARTBEAT",
+        lambda m: m.get_srcComponent() == 1 and mode_from_custom_mode(m.custom_mode) == (4, 4),
+    )
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3) == mavlink.MAV_RESULT_ACCEPTED
     assert gcs.command(31999) == mavlink.MAV_RESULT_UNSUPPORTED
@@ -212,7 +223,13 @@ def test_parameters_bytewise_int_and_float(gcs_sim: tuple[RawGcs, SimThread]) ->
     assert sim.call(lambda v: v.params["NAV_DLL_ACT"]) == 2
     gcs.send(gcs.mav.param_request_list_encode(1, 1))
     names = {m.param_id for m in gcs.recv(1.0) if m.get_type() == "PARAM_VALUE"}
-    assert {"MIS_TAKEOFF_ALT", "RTL_RETURN_ALT", "GF_MAX_HOR_DIST", "MPC_XY_CRUISE", "BAT_LOW_THR"} <= names
+    assert {
+        "MIS_TAKEOFF_ALT",
+        "RTL_RETURN_ALT",
+        "GF_MAX_HOR_DIST",
+        "MPC_XY_CRUISE",
+        "BAT_LOW_THR",
+    } <= names
 
 
 def test_telemetry_rates_wall_clock(gcs_sim: tuple[RawGcs, SimThread]) -> None:
@@ -224,7 +241,14 @@ def test_telemetry_rates_wall_clock(gcs_sim: tuple[RawGcs, SimThread]) -> None:
     dt = time.monotonic() - t0
     assert counts.get("GLOBAL_POSITION_INT", 0) / dt >= 5
     assert counts.get("SIM_STATE", 0) / dt >= 5
-    for name in ("SYS_STATUS", "BATTERY_STATUS", "HOME_POSITION", "EXTENDED_SYS_STATE", "GPS_RAW_INT", "ATTITUDE"):
+    for name in (
+        "SYS_STATUS",
+        "BATTERY_STATUS",
+        "HOME_POSITION",
+        "EXTENDED_SYS_STATE",
+        "GPS_RAW_INT",
+        "ATTITUDE",
+    ):
         assert counts.get(name, 0) >= 1, name
 
 

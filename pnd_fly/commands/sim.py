@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from pnd_fly.errors import InputError
 
@@ -72,7 +73,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import asyncio
     import logging
-    from pathlib import Path
 
     home = _floats(args.home, 3, "--home")
     wind = _floats(args.wind, 2, "--wind")
@@ -112,7 +112,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_px4(px4_dir, home, args: argparse.Namespace, params: dict[str, float]) -> int:  # type: ignore[no-untyped-def]
+def _run_px4(
+    px4_dir: Path, home: tuple[float, ...], args: argparse.Namespace, params: dict[str, float]
+) -> int:
     import asyncio
 
     from pnd_fly.sim.camera import Px4Camera

@@ -1,0 +1,320 @@
+"""The planning pipeline: mesh file -> viewpoints.json (+ the mission files of the path builder).
+
+Stages (timed, with progress on a terminal): load and validate the mesh, subdivide it to edge
+length r * s, place candidates, compute visibility, build the angle histograms, select views.
+The result is written to DIR/viewpoints.json together with DIR/mesh.ply, the validated mesh in
+the local frame (what every later stage checks collisions against).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, replace
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import trimesh
+
+from pnd_fly import __version__
+from pnd_fly.errors import InputError, PlanningError
+from pnd_fly.jsonfile import write_bytes_atomic
+from pnd_fly.planner import candidates as cand
+from pnd_fly.planner import clustering, selection, visibility
+from pnd_fly.planner import mesh as meshmod
+from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.orientation import yaw_pitch_from_look
+from pnd_fly.planner.viewpoints import Viewpoint, ViewpointSet
+
+if TYPE_CHECKING:
+    from pnd_fly.georef import Georef
+    from pnd_fly.mission.missionfile import Mission
+    from pnd_fly.planner.path import PathParams
+
+log = logging.getLogger(__name__)
+
+METHODS = ("hoppe2012", "orbit")
+
+
+@dataclass(frozen=True)
+class PlanParams:
+    """Planner parameters (paper defaults). Lengths in m, angles in degrees (file/CLI edge)."""
+
+    gsd_m: float = 0.008
+    r: float = 50.0  # subdivision factor: max edge length l = r * gsd
+    margin_m: float = 3.0
+    min_height_m: float = 2.0
+    ground_z_m: float | None = None  # None: the mesh's lowest point
+    max_angle_deg: float = 40.0
+    bin_deg: float = 10.0
+    overlap_angle_deg: float = 60.0
+    overlap: float = 0.3
+    overlap_grid: tuple[int, int] = (16, 12)
+    min_shared: int = 20
+    gsd_max_factor: float = 1.5
+    target: float = 0.95
+    mc_trials: int = 20
+    sigma_px: float = 1.0
+    seed: int = 0
+    scale: float = 1.0
+    orbit_overlap: float = 0.7
+    normal_smoothing_m: float = 1.0  # candidates follow normals smoothed over this radius
+
+    def validate(self) -> None:
+        checks = [
+            (self.gsd_m > 0, "gsd must be > 0"),
+            (self.r > 0, "r must be > 0"),
+            (self.margin_m >= 0, "margin must be >= 0"),
+            (0 < self.max_angle_deg < 90, "max angle must be in (0, 90) deg"),
+            (0 < self.bin_deg <= self.max_angle_deg, "bin width must be in (0, max angle]"),
+            (self.overlap_angle_deg >= self.max_angle_deg, "overlap angle must be >= max angle"),
+            (0 <= self.overlap <= 1, "overlap must be in [0, 1]"),
+            (0 < self.target <= 1, "target must be in (0, 1]"),
+            (self.gsd_max_factor >= 1, "gsd max factor must be >= 1"),
+            (self.mc_trials >= 1, "mc trials must be >= 1"),
+            (self.scale > 0, "scale must be > 0"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise InputError(message)
+
+
+class StageTimer:
+    """Wall-clock seconds per named stage."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = round(time.perf_counter() - t0, 3)
+
+
+Progress = Callable[[str, float, float], None]  # (stage, done, total)
+
+
+def plan_viewpoints(
+    mesh: trimesh.Trimesh,
+    camera: Camera,
+    params: PlanParams,
+    method: str = "hoppe2012",
+    progress: Progress | None = None,
+    timer: StageTimer | None = None,
+) -> tuple[list[Viewpoint], dict[str, Any]]:
+    """Viewpoints for a validated mesh (local frame) and the summary of the run."""
+    params.validate()
+    timer = timer or StageTimer()
+    ground_z = float(mesh.vertices[:, 2].min()) if params.ground_z_m is None else params.ground_z_m
+    if method == "orbit":
+        from pnd_fly.planner.orbit import plan_orbit
+
+        with timer.stage("orbit"):
+            pos, R = plan_orbit(
+                mesh,
+                camera,
+                params.gsd_m,
+                params.margin_m,
+                params.min_height_m,
+                params.orbit_overlap,
+            )
+        look = R[:, :, 2]
+        yaw, pitch = yaw_pitch_from_look(look)
+        vps = [
+            Viewpoint(
+                i,
+                tuple(map(float, pos[i])),
+                tuple(map(tuple, R[i])),  # type: ignore[arg-type]
+                float(np.degrees(yaw[i])),
+                float(np.degrees(pitch[i])),
+                -1,
+            )
+            for i in range(len(pos))
+        ]
+        return vps, {"method": "orbit", "selected": len(vps), "stage_seconds": timer.seconds}
+    if method != "hoppe2012":
+        raise InputError(f"unknown method {method!r} (have {', '.join(METHODS)})")
+
+    l_max = params.r * params.gsd_m
+    d = camera.distance_for_gsd(params.gsd_m)
+    with timer.stage("subdivide"):
+        sub, source = meshmod.subdivide(mesh, l_max)
+    n_tris = len(sub.faces)
+    intersector = visibility.embree_intersector(mesh)
+    with timer.stage("candidates"):
+        c = cand.place_candidates(
+            mesh,
+            sub,
+            camera,
+            d,
+            params.margin_m,
+            ground_z,
+            params.min_height_m,
+            params.gsd_max_factor,
+            intersector=intersector,
+            smoothing_m=params.normal_smoothing_m,
+        )
+    if len(c) == 0:
+        raise PlanningError(
+            f"no feasible candidate: every position at up to {params.gsd_max_factor * d:.1f} m is "
+            f"inside the {params.margin_m:g} m margin, occluded or below {params.min_height_m:g} m "
+            "(lower --margin or raise --gsd)"
+        )
+    with timer.stage("visibility"):
+        t_ray = time.perf_counter()
+        total = len(c)
+
+        def vis_progress(n: int, _done=[0]) -> None:  # noqa: B006 - a counter
+            _done[0] += n
+            if progress:
+                progress("visibility", _done[0], total)
+
+        pairs = visibility.visible_pairs(
+            mesh,
+            sub.triangles_center,
+            sub.face_normals,
+            c.positions,
+            c.R_world_from_cam,
+            camera,
+            np.radians(params.overlap_angle_deg),
+            params.gsd_max_factor * params.gsd_m,
+            progress=vis_progress,
+            intersector=intersector,
+        )
+        del t_ray
+    with timer.stage("clustering"):
+        h = clustering.Histograms.build(
+            pairs, len(c), n_tris, np.radians(params.bin_deg), np.radians(params.max_angle_deg)
+        )
+    with timer.stage("selection"):
+        sel = selection.select_views(
+            h,
+            c.R_world_from_cam,
+            camera,
+            target=params.target,
+            overlap_threshold=params.overlap,
+            grid=params.overlap_grid,
+            min_shared=params.min_shared,
+            mc_trials=params.mc_trials,
+            sigma_px=params.sigma_px,
+            seed=params.seed,
+            progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
+        )
+    k = sel.selected
+    support0 = np.bincount(pairs.cam[h.in_hist], minlength=len(c))
+    vps = [
+        Viewpoint(
+            id=i,
+            position_local_m=tuple(float(x) for x in c.positions[j]),  # type: ignore[arg-type]
+            R_world_from_cam=tuple(tuple(float(x) for x in row) for row in c.R_world_from_cam[j]),  # type: ignore[arg-type]
+            yaw_deg=float(np.degrees(c.yaw_rad[j])),
+            gimbal_pitch_deg=float(np.degrees(c.pitch_rad[j])),
+            triangle=int(c.triangle[j]),
+            support=int(support0[j]),
+            distance_m=round(float(c.distance_m[j]), 4),
+        )
+        for i, j in enumerate(k)
+    ]
+    rec = sel.reconstructed
+    n_recable = int(sel.reconstructable.sum())
+    summary = {
+        "method": "hoppe2012",
+        "faces_in": len(mesh.faces),
+        "max_edge_m": l_max,
+        "distance_m": d,
+        "triangles": n_tris,
+        "candidates": c.n_total,
+        "feasible": len(c),
+        "moved": c.n_moved,
+        "dropped": c.dropped,
+        "visibility_pairs": len(pairs),
+        "rays_cast": pairs.n_tested + c.n_total,
+        "reconstructable_triangles": n_recable,
+        "selected": len(k),
+        "reconstructed_pct": round(
+            100.0 * np.count_nonzero(rec[sel.reconstructable]) / max(n_recable, 1), 2
+        ),
+        "reconstructed_all_pct": round(100.0 * np.count_nonzero(rec) / n_tris, 2),
+        "reconstructed_by_condition1_pct": round(
+            100.0 * np.count_nonzero(rec == 1) / max(n_recable, 1), 2
+        ),
+        "reconstructed_by_condition2_pct": round(
+            100.0 * np.count_nonzero(rec == 2) / max(n_recable, 1), 2
+        ),
+        "min_overlap_with_earlier": round(float(sel.overlap_with_earlier[1:].min(initial=1.0)), 4),
+        "stop_reason": sel.stop_reason,
+        "stage_seconds": timer.seconds,
+    }
+    del source
+    return vps, summary
+
+
+def plan_to_dir(
+    mesh_path: str | Path,
+    out_dir: str | Path,
+    camera: Camera,
+    params: PlanParams = PlanParams(),
+    *,
+    method: str = "hoppe2012",
+    georef: Georef | None = None,
+    path_params: PathParams | None = None,
+    launch_local_m: np.ndarray | None = None,
+    launch_latlon: tuple[float, float] | None = None,
+    build_path: bool = True,
+    progress: Progress | None = None,
+) -> tuple[ViewpointSet, Mission | None]:
+    """Plan `mesh_path` and write DIR/viewpoints.json, DIR/mesh.ply and (with `build_path`)
+    the mission files. Without a georef the example georef is used (and recorded)."""
+    from pnd_fly.georef import EXAMPLE
+
+    out_dir = Path(out_dir)
+    timer = StageTimer()
+    with timer.stage("load"):
+        mesh, report = meshmod.load_mesh(mesh_path, params.scale)
+    vps, summary = plan_viewpoints(mesh, camera, params, method, progress, timer)
+    if not vps:
+        raise PlanningError("the planner selected no viewpoint", mesh_path)
+    summary["mesh_report"] = asdict(report)
+    mesh_file = write_bytes_atomic(out_dir / "mesh.ply", mesh.export(file_type="ply"))
+    georef = georef or EXAMPLE
+    p = asdict(params)
+    p["mesh"] = str(mesh_path)
+    p["camera"] = camera.name
+    vset = ViewpointSet(
+        camera=camera,
+        parameters=p,
+        summary=summary,
+        mesh_file=mesh_file,
+        viewpoints=tuple(vps),
+        method=method,
+        created_utc=datetime.now(UTC).isoformat(timespec="seconds"),
+        pnd_fly_version=__version__,
+    )
+    provisional = (
+        launch_local_m
+        if launch_local_m is not None
+        else np.array([0.0, 0.0, float(mesh.vertices[:, 2].min())])
+    )
+    vset = vset.with_georef(georef, tuple(np.resize(np.asarray(provisional, float), 3)))  # type: ignore[arg-type]
+    mission = None
+    if build_path:
+        from pnd_fly.mission.build import build_mission
+        from pnd_fly.planner.path import PathParams
+
+        with timer.stage("path"):
+            mission = build_mission(
+                vset, mesh, out_dir, path_params or PathParams(), launch_local_m, launch_latlon
+            )
+        vset = vset.with_georef(georef, tuple(float(v) for v in mission.launch_local_m))  # type: ignore[arg-type]
+    summary["stage_seconds"] = timer.seconds
+    summary["total_seconds"] = round(sum(timer.seconds.values()), 3)
+    vset = replace(vset, summary=summary)
+    vset.save(out_dir / "viewpoints.json")
+    return vset, mission

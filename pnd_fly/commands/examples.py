@@ -1,0 +1,21 @@
+"""`pnd-fly examples -o DIR`: write the example buildings (house, tower) as PLY meshes."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "write the example building meshes (house with wing and overhangs, crenellated tower)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "-o", "--out", default="examples", help="output folder (default %(default)s)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from pnd_fly.planner.examples import write_examples
+
+    for path in write_examples(args.out):
+        print(path)
+    return 0

@@ -1,0 +1,163 @@
+"""`pnd-fly plan MESH -o DIR`: camera network design, then the collision-checked mission."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from pnd_fly.commands import mission_args
+
+HELP = "plan viewpoints (Hoppe et al. 2012) and the mission for a building mesh"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from pnd_fly.planner.pipeline import METHODS, PlanParams
+
+    d = PlanParams()
+    parser.add_argument("mesh", help="building mesh (any format trimesh reads), metres, z up")
+    parser.add_argument("-o", "--out", required=True, help="output mission directory")
+    parser.add_argument(
+        "--camera", default="lx3", help="camera JSON file or preset: lx3 (paper), p4rtk, p1-35"
+    )
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default="hoppe2012",
+        help="planner (orbit: ground-station structure scan baseline)",
+    )
+    parser.add_argument(
+        "--gsd",
+        type=float,
+        default=d.gsd_m,
+        help="target ground sampling distance, m/px (default %(default)s)",
+    )
+    parser.add_argument(
+        "--r",
+        type=float,
+        default=d.r,
+        help="subdivision factor: max edge = r * gsd (default %(default)s)",
+    )
+    parser.add_argument(
+        "--margin",
+        type=float,
+        default=d.margin_m,
+        help="safety margin to the mesh, m (default %(default)s)",
+    )
+    parser.add_argument(
+        "--min-height",
+        type=float,
+        default=d.min_height_m,
+        help="minimum camera height above ground, m (default %(default)s)",
+    )
+    parser.add_argument(
+        "--ground-z",
+        type=float,
+        default=None,
+        help="ground height in the local frame (default: the mesh's lowest point)",
+    )
+    parser.add_argument(
+        "--max-angle",
+        type=float,
+        default=d.max_angle_deg,
+        help="max viewing angle to the normal, deg (default %(default)s)",
+    )
+    parser.add_argument(
+        "--bin",
+        type=float,
+        default=d.bin_deg,
+        help="histogram bin width, deg (default %(default)s)",
+    )
+    parser.add_argument(
+        "--overlap",
+        type=float,
+        default=d.overlap,
+        help="image overlap threshold in [0, 1] (default %(default)s)",
+    )
+    parser.add_argument(
+        "--overlap-angle",
+        type=float,
+        default=d.overlap_angle_deg,
+        help="max angle for shared points in the overlap test, deg (default %(default)s)",
+    )
+    parser.add_argument(
+        "--target",
+        type=float,
+        default=d.target,
+        help="fraction of the surface to reconstruct (default %(default)s)",
+    )
+    parser.add_argument(
+        "--mc-trials",
+        type=int,
+        default=d.mc_trials,
+        help="Monte Carlo draws per triangle (default %(default)s)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=d.seed, help="random seed (default %(default)s)"
+    )
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=d.scale,
+        help="multiply mesh coordinates (0.001 for millimetres)",
+    )
+    parser.add_argument(
+        "--georef", default=None, help="georef JSON (default: the example georef, Graz)"
+    )
+    parser.add_argument("--no-path", action="store_true", help="write viewpoints.json only")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    mission_args.add_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pnd_fly.georef import Georef
+    from pnd_fly.planner.camera import load_camera
+    from pnd_fly.planner.pipeline import PlanParams, plan_to_dir
+    from pnd_fly.planner.progress import print_summary, progress_bar
+
+    params = PlanParams(
+        gsd_m=args.gsd,
+        r=args.r,
+        margin_m=args.margin,
+        min_height_m=args.min_height,
+        ground_z_m=args.ground_z,
+        max_angle_deg=args.max_angle,
+        bin_deg=args.bin,
+        overlap=args.overlap,
+        overlap_angle_deg=args.overlap_angle,
+        target=args.target,
+        mc_trials=args.mc_trials,
+        seed=args.seed,
+        scale=args.scale,
+    )
+    params.validate()
+    camera = load_camera(args.camera)
+    georef = Georef.load(args.georef) if args.georef else None
+    path_params = mission_args.params_from_args(args)
+    launch_local, launch_latlon = mission_args.launch_from_args(args)
+    with progress_bar(enabled=not args.json and sys.stderr.isatty()) as progress:
+        vset, mission = plan_to_dir(
+            args.mesh,
+            args.out,
+            camera,
+            params,
+            method=args.method,
+            georef=georef,
+            path_params=path_params,
+            launch_local_m=launch_local,
+            launch_latlon=launch_latlon,
+            build_path=not args.no_path,
+            progress=progress,
+        )
+    summary = dict(vset.summary)
+    if mission is not None:
+        summary["mission"] = (
+            mission.summary_dict()
+            if hasattr(mission, "summary_dict")
+            else {"sorties": len(mission.sorties)}
+        )
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        print_summary(summary, args.out)
+    return 0

@@ -1,0 +1,232 @@
+"""Planner: known answers per stage and an integration test on a small building."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from pnd_fly.errors import MeshError
+from pnd_fly.planner import candidates, clustering, uncertainty, visibility
+from pnd_fly.planner import mesh as meshmod
+from pnd_fly.planner.camera import Camera, load_camera
+from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, look_at
+from pnd_fly.planner.pipeline import PlanParams, plan_to_dir
+from pnd_fly.planner.selection import select_views
+from pnd_fly.planner.viewpoints import ViewpointSet
+
+
+def small_building() -> trimesh.Trimesh:
+    box = trimesh.creation.box(extents=(6, 4, 4))
+    box.apply_translation((0, 0, 2))
+    keep = ~(box.face_normals[:, 2] < -0.99)  # no floor, like a DSM mesh
+    box.update_faces(keep)
+    return box
+
+
+def test_distance_from_gsd_matches_paper():
+    cam = load_camera("lx3")
+    # d = s * f / p with p = 36 mm / 3648 px: 0.008 * 24 / (36 / 3648) = 19.456 m (paper: ~20 m)
+    assert cam.distance_for_gsd(0.008) == pytest.approx(0.008 * 24 / (36 / 3648))
+    assert cam.K()[0, 2] == 3648 / 2
+
+
+def test_subdivision_respects_edge_bound_and_keeps_surface():
+    m, _ = meshmod.validate_mesh(small_building())
+    sub, source = meshmod.subdivide(m, 0.4)
+    assert sub.edges_unique_length.max() <= 0.4 + 1e-9
+    assert sub.area == pytest.approx(m.area)
+    assert np.allclose(sub.face_normals, m.face_normals[source], atol=1e-9)
+    assert sub.is_winding_consistent
+
+
+def test_inward_normals_are_flipped_and_bad_meshes_refused(tmp_path):
+    m = small_building()
+    m.invert()
+    fixed, report = meshmod.validate_mesh(m)
+    assert report.components_flipped == 1
+    centre = fixed.triangles_center.mean(axis=0)
+    assert (
+        np.mean(np.einsum("ij,ij->i", fixed.face_normals, fixed.triangles_center - centre) > 0)
+        > 0.99
+    )
+    bad = small_building()
+    v = bad.vertices.copy()
+    v[0, 0] = np.nan
+    with pytest.raises(MeshError, match="NaN"):
+        meshmod.validate_mesh(trimesh.Trimesh(v, bad.faces, process=False))
+    with pytest.raises(MeshError, match="millimetres"):
+        meshmod.validate_mesh(small_building(), scale=1000.0)
+    with pytest.raises(MeshError, match="origin"):
+        far = small_building()
+        far.apply_translation((500_000.0, 5_200_000.0, 0))
+        meshmod.validate_mesh(far)
+    (tmp_path / "empty.obj").write_text("# nothing\n")
+    with pytest.raises(MeshError):
+        meshmod.load_mesh(tmp_path / "empty.obj")
+
+
+def test_visibility_blocked_by_occluder():
+    wall = trimesh.creation.box(extents=(0.2, 10, 10))  # occluder at x = 5
+    wall.apply_translation((5, 0, 0))
+    cam = load_camera("lx3")
+    point = np.array([[0.0, 0.0, 0.0], [0.0, 8.0, 0.0]])
+    normal = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    C = np.array([[10.0, 0.0, 0.0], [10.0, 8.0, 0.0]])
+    R = look_at(C, point)
+    pairs = visibility.visible_pairs(wall, point, normal, C, R, cam, np.radians(40), 1.0)
+    seen = set(zip(pairs.cam.tolist(), pairs.tri.tolist(), strict=True))
+    assert (0, 0) not in seen  # behind the wall
+    assert (1, 1) in seen  # beside it
+    assert (0, 1) not in seen  # outside the frustum of camera 0? no: too oblique
+    assert pairs.angle_rad[pairs.tri == 1][0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_bin_assignment():
+    b = clustering.bin_index(
+        np.radians([0, 9.99, 10, 25, 39.9, 40]), np.radians(10), np.radians(40)
+    )
+    assert b.tolist() == [0, 0, 1, 2, 3, 3]
+
+
+def test_e_optimality_smaller_for_wide_baseline():
+    cam = load_camera("lx3")
+    X = np.zeros(3)
+
+    def phi(baseline_deg: float) -> float:
+        a = np.radians(baseline_deg / 2)
+        C = 20 * np.array([[np.sin(a), 0, np.cos(a)], [-np.sin(a), 0, np.cos(a)]])
+        R = look_at(C, np.zeros((2, 3)))
+        Xc = np.einsum("pi,pij->pj", X - C, R)
+        a0, a1 = uncertainty.projection_jacobian_rows(
+            R, Xc[:, 0] / Xc[:, 2], Xc[:, 1] / Xc[:, 2], Xc[:, 2], cam.fx_px, cam.fy_px
+        )
+        info = uncertainty.information_sum(a0, a1, np.zeros(2, dtype=int), 1)
+        return float(uncertainty.e_optimality(info)[0])
+
+    assert phi(90) < phi(5)
+    assert np.isfinite(phi(5))
+    # one camera: cannot triangulate
+    assert np.isinf(uncertainty.e_optimality(np.zeros((1, 3, 3)))[0])
+
+
+def test_histogram_update_removes_the_bin_of_the_chosen_camera():
+    # 1 triangle, 3 cameras: cams 0 and 1 in bin 0, cam 2 in bin 2; cam 0 has most support
+    cam = Camera("t", 1000, 1000, 10.0, 0.01, 1000.0, 1000.0, 500.0, 500.0)
+    pairs = visibility.Pairs(
+        cam=np.array([0, 1, 2, 0]),
+        tri=np.array([0, 0, 0, 1]),
+        angle_rad=np.radians([2.0, 5.0, 25.0, 3.0]),
+        u_px=np.full(4, 500.0),
+        v_px=np.full(4, 500.0),
+        depth_m=np.full(4, 20.0),
+    )
+    h = clustering.Histograms.build(pairs, 3, 2, np.radians(10), np.radians(40))
+    assert h.bins_mask.tolist() == [0b101, 0b001]
+    R = R_world_from_cam_from_yaw_pitch(np.radians([0, 10, 60]), np.zeros(3))
+    sel = select_views(h, R, cam, target=1.0, overlap_threshold=0.0, min_shared=1)
+    # cam 0 first (support 2); its update removes cam 1 from bin 0, so cam 2 comes next, never cam 1
+    assert sel.selected.tolist() == [0, 2]
+    assert sel.reconstructed[0] == 1  # condition 1: both bins covered
+
+
+def test_candidates_respect_margin_height_and_gimbal():
+    m, _ = meshmod.validate_mesh(small_building())
+    sub, _ = meshmod.subdivide(m, 0.8)
+    cam = load_camera("lx3")
+    c = candidates.place_candidates(m, sub, cam, 10.0, 3.0, 0.0, 2.0)
+    assert len(c) > 0
+    d, _, _ = trimesh.proximity.closest_point(m, c.positions)
+    dist = np.linalg.norm(d - c.positions, axis=1)
+    assert dist.min() >= 3.0
+    assert c.positions[:, 2].min() >= 2.0
+    pitch = np.degrees(c.pitch_rad)
+    assert pitch.min() >= -90 - 1e-9 and pitch.max() <= 30 + 1e-9
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plan")
+    mesh_path = out / "building.ply"
+    small_building().export(mesh_path)
+    params = PlanParams(r=50, gsd_m=0.008 * 1.5)
+    vset, mission = plan_to_dir(mesh_path, out / "mission", load_camera("lx3"), params)
+    return out, vset, mission
+
+
+def test_integration_small_building(planned):
+    out, vset, mission = planned
+    s = vset.summary
+    assert s["reconstructed_pct"] >= 95.0
+    assert s["selected"] == len(vset.viewpoints) > 1
+    assert s["min_overlap_with_earlier"] > 0.3 - 1e-9
+    mesh = trimesh.load(out / "mission" / "mesh.ply")
+    pos = vset.positions_local_m()
+    closest, _, _ = trimesh.proximity.closest_point(mesh, pos)
+    assert np.linalg.norm(closest - pos, axis=1).min() >= 3.0
+    assert pos[:, 2].min() >= 2.0
+    for v in vset.viewpoints:
+        assert -90 <= v.gimbal_pitch_deg <= 30
+        R = np.array(v.R_world_from_cam)
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+        assert v.lat_deg is not None and v.heading_deg is not None
+        assert R[2, 0] == pytest.approx(0.0, abs=1e-6)  # zero roll: camera x axis horizontal
+    again = ViewpointSet.load(out / "mission" / "viewpoints.json")
+    assert again.positions_local_m() == pytest.approx(pos, abs=1e-3)
+    assert mission is not None and len(mission.sorties) >= 1
+
+
+def test_plan_is_deterministic(planned, tmp_path):
+    out, vset, _ = planned
+    params = PlanParams(r=50, gsd_m=0.008 * 1.5)
+    again, _ = plan_to_dir(
+        out / "building.ply", tmp_path / "m", load_camera("lx3"), params, build_path=False
+    )
+    assert [v.triangle for v in again.viewpoints] == [v.triangle for v in vset.viewpoints]
+
+
+def test_cli_bad_mesh_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "broken.obj"
+    bad.write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "pnd_fly.cli", "plan", str(bad), "-o", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert "broken.obj" in r.stderr
+    assert not (tmp_path / "o" / "viewpoints.json").exists()
+
+
+def test_cli_plan_json_summary(tmp_path):
+    mesh_path = tmp_path / "b.ply"
+    small_building().export(mesh_path)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pnd_fly.cli",
+            "plan",
+            str(mesh_path),
+            "-o",
+            str(tmp_path / "o"),
+            "--gsd",
+            "0.012",
+            "--json",
+            "--no-path",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["selected"] > 1 and summary["feasible"] <= summary["candidates"]
+    data = json.loads(Path(tmp_path / "o" / "viewpoints.json").read_text())
+    assert data["format"] == "pnd-fly-viewpoints" and data["version"] == 1
+    assert set(data["camera"]["intrinsics"]) == {"fx_px", "fy_px", "cx_px", "cy_px"}
