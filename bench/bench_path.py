@@ -73,7 +73,7 @@ def viewpoint_set(points: np.ndarray, target: np.ndarray) -> ViewpointSet:
             Viewpoint(
                 id=k,
                 position_local_m=(float(p[0]), float(p[1]), float(p[2])),
-                R_world_from_cam=tuple(tuple(float(v) for v in row) for row in R),  # type: ignore[arg-type]
+                R_world_from_cam=tuple(tuple(float(v) for v in row) for row in R),
                 yaw_deg=float(np.degrees(np.arctan2(f[1], f[0]))),
                 gimbal_pitch_deg=float(np.degrees(np.arcsin(f[2]))),
                 triangle=0,
@@ -102,7 +102,9 @@ def run(mesh_name: str, n: int) -> dict[str, float | int | str]:
     takeoff = np.array([mesh.bounds[0, 0] - 10.0, mesh.bounds[0, 1] - 10.0, 10.0])
     plan = plan_tour(pts, takeoff, LegChecker(mesh, MARGIN, MIN_H, ground_z_m=0.0), PathParams())
     plan0 = plan_tour(
-        pts, takeoff, LegChecker(mesh, MARGIN, MIN_H, ground_z_m=0.0),
+        pts,
+        takeoff,
+        LegChecker(mesh, MARGIN, MIN_H, ground_z_m=0.0),
         PathParams(turn_weight_m_per_rad=0.0),
     )
     with tempfile.TemporaryDirectory() as tmp:

@@ -5,13 +5,15 @@ and of re-fly missions. It writes into `out_dir` (each file atomically):
 mission.json, sortie_NN.plan, viewpoints.geojson, path.geojson, mission.kml, path_local.csv.
 
 Launch point: given in local metres (`launch_local_m`, z defaults to the ground), or as
-lat/lon (`launch_latlon`, put on the local ground through the georef), or by default the
-point on the ground (z = lowest mesh vertex) outside the building's footprint (the convex hull
+lat/lon (`launch_latlon`, put on the local ground through the georef), or by default (the
+viewpoints file's own `launch_local_m` is not used: it may be provisional) the point on the
+ground (z = viewpoints.parameters["ground_z_m"], else the lowest mesh vertex) outside the building's footprint (the convex hull
 of the mesh in plan view) at margin + launch_clearance_m from it, nearest to the lowest
 viewpoint (directly below it when that is far enough out already). The vehicle climbs
 vertically from the launch point to the takeoff point T = launch + (0, 0, h), with
 h = max(takeoff_height_m, min_height_m above the ground, margin + 1 m); that column must keep
-the margin from the mesh from launch z + margin upwards, else the launch point is refused
+the margin from the mesh from launch z + margin + 0.1 m upwards (a ground surface in the
+mesh under the launch point does not count), else the launch point is refused
 (InputError: inside the building or within the margin).
 
 Mission items of a sortie (frames: 3 = GLOBAL_RELATIVE_ALT for navigation, 2 = MISSION):
@@ -142,7 +144,7 @@ def check_launch(launch_local_m: np.ndarray, checker: LegChecker, params: PathPa
         raise InputError(f"launch point must be finite, got {launch.tolist()}")
     top = takeoff_point(launch, checker, params)
     probe = launch + np.array([0.0, 0.0, 0.05])
-    start = launch + np.array([0.0, 0.0, min(checker.margin_m, top[2] - launch[2])])
+    start = launch + np.array([0.0, 0.0, min(checker.margin_m + 0.1, top[2] - launch[2])])
     if (
         checker.inside(probe[None])[0]
         or not checker.legs_safe(start[None], top[None], check_height=False)[0]
@@ -227,7 +229,14 @@ def build_mission(
     if georef is None:
         log.warning("viewpoints have no georef: using the example georef (Graz) for lat/lon")
         georef = EXAMPLE
-    checker = LegChecker(mesh, margin_m, min_height_m)
+    ground = viewpoints.parameters.get("ground_z_m")
+    try:
+        ground_z = None if ground is None else float(ground)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"viewpoints parameter ground_z_m is not a number: {ground!r}", viewpoints.path
+        ) from None
+    checker = LegChecker(mesh, margin_m, min_height_m, ground_z)
     pos = viewpoints.positions_local_m()
     if launch_latlon is not None and launch_local_m is not None:
         raise InputError("give the launch point either in local metres or as lat/lon, not both")
@@ -247,7 +256,7 @@ def build_mission(
         log.info("default launch point (local m): %s", np.round(launch, 2).tolist())
     takeoff = check_launch(launch, checker, params)
 
-    plan = plan_tour(pos, takeoff, checker, params)
+    plan = plan_tour(pos, takeoff, checker, params, [v.id for v in viewpoints.viewpoints])
     g = plan.graph
 
     route_time: dict[tuple[int, int], float] = {}
@@ -276,7 +285,7 @@ def build_mission(
     for k, ((i0, i1), t_s) in enumerate(zip(split.bounds, split.time_s, strict=True)):
         nodes = [int(v) for v in plan.tour[1 + i0 : 1 + i1]]
         path, path_ids, detours = _sortie_path(plan, nodes, ids_all, launch)
-        flown_segments.append(path[1:-2])  # without the vertical climb and descent
+        flown_segments.append(path[1:-1])  # without the vertical climb and descent
         llh = georef.wgs84_from_local(path)
         alt_rel = np.asarray(georef.alt_rel_from_local(path, launch), dtype=float)
         items: list[MissionItem] = [
@@ -411,6 +420,9 @@ def build_mission(
         pnd_fly_version=__version__,
         path=out_dir / "mission.json",
     )
+    for stale in out_dir.glob("sortie_[0-9][0-9].plan"):  # from an earlier plan with more sorties
+        if stale.name not in {s.plan_file for s in sorties}:
+            stale.unlink()
     for s in sorties:
         write_plan(
             out_dir / s.plan_file,

@@ -282,6 +282,30 @@ class Mission:
         """Total estimated flight time of all sorties (s)."""
         return float(sum(s.time_s for s in self.sorties))
 
+    def summary_dict(self) -> dict[str, Any]:
+        """A short summary for people: counts, length, time, per-sortie figures."""
+        tour = self.summary.get("tour", {})
+        return {
+            "sorties": len(self.sorties),
+            "viewpoints": sum(len(s.viewpoint_ids) for s in self.sorties),
+            "length_m": round(sum(s.length_m for s in self.sorties), 1),
+            "time_min": round(self.time_s / 60.0, 1),
+            "detour_legs": sum(s.detour_legs for s in self.sorties),
+            "blocked_pairs": tour.get("blocked_pairs"),
+            "improvement_over_greedy_pct": tour.get("improvement_pct"),
+            "launch_local_m": [round(v, 2) for v in self.launch_local_m],
+            "per_sortie": [
+                {
+                    "plan_file": s.plan_file,
+                    "viewpoints": len(s.viewpoint_ids),
+                    "length_m": round(s.length_m, 1),
+                    "time_min": round(s.time_s / 60.0, 1),
+                    "detour_legs": s.detour_legs,
+                }
+                for s in self.sorties
+            ],
+        }
+
     def sortie(self, index: int) -> Sortie:
         """The sortie with 1-based `index`."""
         for s in self.sorties:

@@ -38,7 +38,7 @@ import numpy as np
 
 from pnd_fly import __version__
 from pnd_fly.errors import InputError
-from pnd_fly.jsonfile import write_json_atomic, write_text_atomic
+from pnd_fly.jsonfile import read_versioned, write_json_atomic, write_text_atomic
 from pnd_fly.mission.flightlog import FlightLog, read_flight_log
 
 if TYPE_CHECKING:
@@ -483,7 +483,7 @@ class _LocalFromGps:
         return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Records:
     """Column arrays of one record type, with flight time and session of each record."""
 
@@ -492,10 +492,10 @@ class _Records:
     rows: list[dict[str, Any]]
 
 
-def _records_by_type(flight: FlightLog) -> tuple[dict[str, _Records], float, list[float]]:
-    """Split records by type, convert `t_s` to flight time over sessions.
-
-    Returns the records by type, the total duration (s) and each session's start offset."""
+def _records_by_type(flight: FlightLog) -> tuple[dict[str, _Records], float]:
+    """Split records by type and convert `t_s` to flight time over sessions (each session's
+    times are offset by the summed length of the earlier ones). Returns the records by type
+    and the total duration (s)."""
     by_type: dict[str, tuple[list[float], list[int], list[dict[str, Any]]]] = {}
     session = -1
     offsets: list[float] = []
@@ -518,7 +518,7 @@ def _records_by_type(flight: FlightLog) -> tuple[dict[str, _Records], float, lis
         for k, (ts, ss, rows) in by_type.items()
     }
     duration = (offsets[-1] if offsets else 0.0) + last_t
-    return out, duration, offsets
+    return out, duration
 
 
 def _field_array(rows: list[dict[str, Any]], key: str, what: str, path: Path) -> np.ndarray:
@@ -614,12 +614,17 @@ def _planned(flight: FlightLog) -> tuple[list[dict[str, Any]], list[int]]:
 
 def resolve_mission_dir(header: dict[str, Any], log_path: Path) -> Path | None:
     """The header's `mission_dir` as an existing folder: absolute, else relative to the current
-    directory, else relative to the log's folder; None when it names nothing that exists."""
+    directory, else relative to the log's folder, else the folder holding the log's logs/
+    folder when its name matches (the executor's default MISSION_DIR/logs/); None when none
+    exists."""
     value = header.get("mission_dir")
     if not isinstance(value, str) or not value:
         return None
     p = Path(value)
     candidates = [p] if p.is_absolute() else [p, log_path.parent / p]
+    parent = log_path.parent
+    if parent.name == "logs" and parent.parent.name == p.name:
+        candidates.append(parent.parent)
     for c in candidates:
         if c.is_dir():
             return c
@@ -665,7 +670,7 @@ def analyze_flight_log(flight: FlightLog, tolerance_m: float | None = None) -> F
     planned_heading = _field_array(planned, "heading_deg", "planned viewpoint", path)
     planned_pitch = _field_array(planned, "gimbal_pitch_deg", "planned viewpoint", path)
 
-    by_type, duration, _ = _records_by_type(flight)
+    by_type, duration = _records_by_type(flight)
     local_from_gps = _LocalFromGps(header, path)
     empty = _Records(np.zeros(0), np.zeros(0, dtype=int), [])
     caps = by_type.get("capture", empty)
@@ -803,8 +808,8 @@ def analyze_flight_log(flight: FlightLog, tolerance_m: float | None = None) -> F
         warnings.append(f"{n_missed} viewpoint(s) missed and {n_nf} not flown")
     counts = {t: len(by_type[t].rows) for t in sorted(by_type)}
     mission_dir = resolve_mission_dir(header, path)
-    for w in warnings:
-        log.warning("%s: %s", path, w)
+    for w in warnings:  # the summary carries them; the CLI prints them
+        log.info("%s: %s", path, w)
     return FlightReport(
         log_path=path,
         header=header,
@@ -829,6 +834,11 @@ def analyze_flight_log(flight: FlightLog, tolerance_m: float | None = None) -> F
 
 
 # ----------------------------------------------------------------------------- writing
+
+
+def read_report(path: str | Path) -> dict[str, Any]:
+    """Read a report.json (format "pnd-fly-report" v1); InputError naming the file otherwise."""
+    return read_versioned(path, FORMAT, (VERSION,))
 
 
 @dataclass(frozen=True)

@@ -31,15 +31,20 @@ def csr(keys: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
     return ptr, order
 
 
-def gather(ptr: np.ndarray, order: np.ndarray, ids: np.ndarray) -> np.ndarray:
-    """Concatenated members of the groups `ids` of a CSR index."""
+def ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Concatenated positions ptr[i]:ptr[i + 1] for every i in `ids` (positions in the order)."""
     ids = np.asarray(ids, dtype=np.int64)
     starts, counts = ptr[ids], ptr[ids + 1] - ptr[ids]
     total = int(counts.sum())
     if total == 0:
         return np.zeros(0, dtype=np.int64)
     offsets = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
-    return order[offsets + np.arange(total)]
+    return offsets + np.arange(total)
+
+
+def gather(ptr: np.ndarray, order: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Concatenated members of the groups `ids` of a CSR index."""
+    return order[ranges(ptr, ids)]
 
 
 @dataclass(frozen=True)

@@ -75,6 +75,7 @@ class LegChecker:
 
     mesh: triangles in the local frame (m). margin_m: required clearance from any triangle (m).
     min_height_m: required height above `ground_z_m` (default: the mesh's lowest z).
+    A margin of 0 is checked as 0.1 mm (FCL needs a capsule radius).
     """
 
     def __init__(
@@ -88,8 +89,8 @@ class LegChecker:
             raise MeshError("mesh has no triangles")
         if not np.all(np.isfinite(mesh.vertices)):
             raise MeshError("mesh has non-finite vertices")
-        if margin_m <= 0:
-            raise MeshError(f"safety margin must be > 0, got {margin_m}")
+        if not margin_m >= 0:
+            raise MeshError(f"safety margin must be >= 0, got {margin_m}")
         self.mesh = mesh
         self.margin_m = float(margin_m)
         self.min_height_m = float(min_height_m)
@@ -115,13 +116,14 @@ class LegChecker:
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         if len(points) == 0:
             return np.zeros(0)
-        # FCL sphere-vs-BVH distance: exact and ~10x faster than trimesh.proximity far out
-        r = 1e-6
-        sphere = fcl.Sphere(r)
+        # FCL distance of a tiny capsule (python-fcl's sphere-vs-mesh distance returns 0 far
+        # from the mesh): exact to ~1e-6 m and much faster than trimesh.proximity far out
+        r = 1e-4
+        probe = fcl.Capsule(r, 1e-6)
         req = fcl.DistanceRequest()
         dist = np.empty(len(points))
         for i, p in enumerate(points):
-            obj = fcl.CollisionObject(sphere, fcl.Transform(p))
+            obj = fcl.CollisionObject(probe, fcl.Transform(p))
             d = fcl.distance(obj, self._mesh_obj, req, fcl.DistanceResult())
             dist[i] = d + r if d > 0 else 0.0
         if self._watertight:
@@ -277,7 +279,7 @@ class LegChecker:
         req = fcl.CollisionRequest()
         out = np.zeros(len(a), dtype=bool)
         for i in range(len(a)):
-            geom = fcl.Capsule(self.margin_m, float(length[i]))
+            geom = fcl.Capsule(max(self.margin_m, 1e-4), float(length[i]))
             obj = fcl.CollisionObject(geom, fcl.Transform(R[i], mid[i]))
             out[i] = fcl.collide(obj, self._mesh_obj, req, fcl.CollisionResult()) > 0
         return out

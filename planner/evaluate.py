@@ -259,7 +259,7 @@ def evaluate_views(
     n, m = len(pos), len(centres)
     ray = ray_intersector(emesh)
     cos_max = math.cos(math.radians(max_angle_deg))
-    nbins = int(math.ceil(max_angle_deg / BIN_WIDTH_DEG))
+    nbins = math.ceil(max_angle_deg / BIN_WIDTH_DEG)
     visible = np.zeros((n, m), dtype=bool)
     bins = np.zeros(m, dtype=np.int64)
     gsd = np.full(m, np.inf)

@@ -18,7 +18,9 @@ Pairs with no safe path at all are a `PlanningError`.
 Tour: the paper's greedy (start at the lowest viewpoint, always take the cheapest safe direct
 leg to an unvisited viewpoint, a routed leg only when no direct one is left), closed through T,
 then improved by 2-opt and or-opt (segments of 1-3 viewpoints moved, either orientation) with
-the full cost (turns included). The Held-Karp 1-tree bound (subgradient ascent) of the leg costs
+the full cost (turns included; moves limited to near-neighbour edges, don't-look bits), then
+iterated local search (random double-bridge kicks, kept when better; seeded, deterministic
+up to the time limit). The Held-Karp 1-tree bound (subgradient ascent) of the leg costs
 is a lower bound on any tour's cost; the summary reports the gap to it.
 """
 
@@ -27,6 +29,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import TYPE_CHECKING, Any
 
@@ -72,8 +75,10 @@ class PathParams:
     launch_clearance_m: float = 5.0
     """Default launch point: this far beyond the margin from the building footprint (m)."""
     improve: bool = True
+    improve_kicks: int = 30
+    """Rounds of iterated local search (double-bridge kick + 2-opt/or-opt) after the descent."""
     improve_time_s: float = 20.0
-    """Time limit of the 2-opt / or-opt improvement."""
+    """Time limit of the whole improvement."""
 
     def __post_init__(self) -> None:
         positive = (
@@ -157,7 +162,13 @@ class LegGraph:
     `direct` (N, N) bool route is the direct leg.
     """
 
-    def __init__(self, nodes: np.ndarray, checker: LegChecker, params: PathParams) -> None:
+    def __init__(
+        self,
+        nodes: np.ndarray,
+        checker: LegChecker,
+        params: PathParams,
+        labels: Sequence[str] | None = None,
+    ) -> None:
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import dijkstra
 
@@ -166,13 +177,19 @@ class LegGraph:
         self.params = params
         self.checker = checker
         n = len(self.nodes)
+        self.labels = list(labels) if labels is not None else [f"node {k}" for k in range(n)]
         self.safe = checker.pairwise_safe(self.nodes)
         self.t_pairs_s = time.perf_counter() - t0
         bad = np.flatnonzero(~np.diag(self.safe))
         if len(bad):
+            clear = checker.clearance_m(self.nodes[bad])
+            what = ", ".join(
+                f"{self.labels[b]} ({c:.2f} m from the mesh, {self.nodes[b, 2] - checker.ground_z_m:.2f} m high)"
+                for b, c in zip(bad[:5], clear[:5], strict=False)
+            )
             raise PlanningError(
-                f"{len(bad)} node(s) violate the margin or minimum height (node indices "
-                f"{', '.join(map(str, bad[:10]))}; node 0 is the takeoff point)"
+                f"{len(bad)} point(s) violate the {checker.margin_m:g} m margin or the "
+                f"{checker.min_height_m:g} m minimum height: {what}"
             )
         w = params.alt_weight
         diff = self.nodes[None, :, :] - self.nodes[:, None, :]
@@ -217,19 +234,21 @@ class LegGraph:
             chain: list[int] = [j]
             while chain[-1] != i:
                 chain.append(int(pred[i, chain[-1]]))
-            chain.reverse()
-            # a climb-over point can coincide with its node (node at z_over): drop repeats
-            keep = [chain[0]]
-            for node in chain[1:]:
-                if np.linalg.norm(self.all_points[node] - self.all_points[keep[-1]]) > 1e-9:
-                    keep.append(node)
-                elif node == chain[-1]:
-                    keep[-1] = node
-            chain = keep
-            pts = self.all_points[chain]
-            self._via[(i, j)] = np.array(chain[1:-1], dtype=int)
-            u = _unit(np.diff(pts, axis=0))
-            inner = turn_angles_rad(u[:-1], u[1:]).sum()
+            route = np.array(chain[::-1])
+            pts = self.all_points[route]
+            seg = np.diff(pts, axis=0)
+            length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+            if np.any(length < 1e-9):  # a climb-over point at its node's height: drop repeats
+                drop = np.flatnonzero(length < 1e-9) + 1
+                drop[drop == len(route) - 1] -= 1
+                route = np.delete(route, drop)
+                pts = self.all_points[route]
+                seg = np.diff(pts, axis=0)
+                length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+            self._via[(i, j)] = route[1:-1]
+            u = seg / length[:, None]
+            cos = np.einsum("ij,ij->i", u[:-1], u[1:])
+            inner = float(np.arccos(np.clip(cos, -1.0, 1.0)).sum())
             c_ij = dist[i, j] + params.turn_weight_m_per_rad * inner
             self.cost[i, j] = self.cost[j, i] = c_ij
             self.dep[i, j], self.arr[i, j] = u[0], u[-1]
@@ -256,7 +275,7 @@ class LegGraph:
             return self.nodes[[i, j]]
         key = (i, j) if i < j else (j, i)
         if key not in self._via:
-            raise PlanningError(f"no safe route between nodes {i} and {j}")
+            raise PlanningError(f"no safe route between {self.labels[i]} and {self.labels[j]}")
         via = self._via[key] if i < j else self._via[key][::-1]
         return np.vstack([self.nodes[[i]], self.all_points[via], self.nodes[[j]]])
 
@@ -304,7 +323,9 @@ def greedy_tour(graph: LegGraph) -> np.ndarray:
         if len(cand) == 0:
             cand = np.flatnonzero(~visited & np.isfinite(graph.cost[cur]))
         if len(cand) == 0:
-            raise PlanningError(f"viewpoint node {cur} has no safe route to the remaining ones")
+            raise PlanningError(
+                f"{graph.labels[cur]} has no safe route to the remaining viewpoints"
+            )
         score = graph.cost[cur, cand] + w * turn_angles_rad(incoming, graph.dep[cur, cand])
         nxt = int(cand[np.argmin(score)])
         tour.append(nxt)
@@ -314,17 +335,21 @@ def greedy_tour(graph: LegGraph) -> np.ndarray:
 
 
 def _two_opt_candidates(tour: np.ndarray, i: int, near: np.ndarray) -> np.ndarray:
-    """(K, m) tours with positions i..j reversed, for the j in i+1..m-1 where one of the two
-    new edges joins near neighbours (`near` (N, N) bool)."""
+    """(K, m) tours made by reversing a stretch that starts at position i (positions i..j,
+    j > i) or ends just before it (k..i-1), i.e. by removing edge (i-1, i) and one other, for
+    the moves where one of the two new edges joins near neighbours (`near` (N, N) bool)."""
     m = len(tour)
-    js = np.arange(i + 1, m)
-    if i == 1:
-        js = js[js != m - 1]  # reversing everything but T is the same tour backwards
-    nxt = tour[(js + 1) % m]
-    js = js[near[tour[i - 1], tour[js]] | near[tour[i], nxt]]
+    hi1 = np.arange(i + 1, m)
+    lo2 = np.arange(1, i - 1)
+    lo = np.concatenate([np.full(len(hi1), i), lo2])
+    hi = np.concatenate([hi1, np.full(len(lo2), i - 1)])
+    keep = ~((lo == 1) & (hi == m - 1))  # everything but T reversed: the same tour backwards
+    lo, hi = lo[keep], hi[keep]
+    keep = near[tour[lo - 1], tour[hi]] | near[tour[lo], tour[(hi + 1) % m]]
+    lo, hi = lo[keep], hi[keep]
     pos = np.arange(m)[None, :]
-    j = js[:, None]
-    src = np.where((pos >= i) & (pos <= j), i + j - pos, pos)
+    lo_, hi_ = lo[:, None], hi[:, None]
+    src = np.where((pos >= lo_) & (pos <= hi_), lo_ + hi_ - pos, pos)
     return tour[src]
 
 
@@ -352,52 +377,115 @@ def _or_opt_candidates(
     return np.where(in_seg, seg[seg_idx], rest[np.clip(rest_idx, 0, m - length - 1)])
 
 
+def _near_matrix(cost: np.ndarray, neighbours: int) -> np.ndarray:
+    """(N, N) bool: j is among the `neighbours` cheapest partners of i, or i among j's."""
+    order = np.argsort(cost, axis=1)[:, 1 : neighbours + 1]
+    near = np.zeros(cost.shape, dtype=bool)
+    near[np.arange(len(near))[:, None], order] = True
+    return near | near.T
+
+
+def _local_search(
+    graph: LegGraph,
+    tour: np.ndarray,
+    cost: float,
+    near: np.ndarray,
+    dirty: np.ndarray,
+    deadline: float,
+) -> tuple[np.ndarray, float]:
+    """2-opt + or-opt with don't-look bits: moves are anchored at positions whose node (or
+    its predecessor) is `dirty` (N,) bool; a move marks the nodes whose neighbours changed."""
+    m = len(tour)
+    while dirty.any() and time.perf_counter() < deadline:
+        changed = False
+        for i in range(1, m):
+            if not (dirty[tour[i]] or dirty[tour[i - 1]]):
+                continue
+            cands = []
+            if i < m - 1:
+                cands.append(_two_opt_candidates(tour, i, near))
+            for length in (1, 2, 3):
+                if i + length <= m:
+                    cands.append(_or_opt_candidates(tour, i, length, False, near))
+                    if length > 1:
+                        cands.append(_or_opt_candidates(tour, i, length, True, near))
+            cand = np.vstack([c for c in cands if len(c)]) if any(len(c) for c in cands) else None
+            if cand is not None:
+                costs = graph.tour_costs(cand)
+                k = int(np.argmin(costs))
+                if costs[k] < cost - 1e-7:
+                    new = cand[k].copy()
+                    old_next = np.empty(len(dirty), dtype=int)
+                    old_next[tour] = np.roll(tour, -1)
+                    new_next = np.empty(len(dirty), dtype=int)
+                    new_next[new] = np.roll(new, -1)
+                    old_prev = np.empty(len(dirty), dtype=int)
+                    old_prev[tour] = np.roll(tour, 1)
+                    new_prev = np.empty(len(dirty), dtype=int)
+                    new_prev[new] = np.roll(new, 1)
+                    same = ((old_next == new_next) & (old_prev == new_prev)) | (
+                        (old_next == new_prev) & (old_prev == new_next)
+                    )  # a reversed stretch keeps its neighbours
+                    moved = np.flatnonzero(~same)
+                    dirty[moved] = True
+                    dirty[new_next[moved]] = True
+                    dirty[new_prev[moved]] = True
+                    dirty[new_next[new_next[moved]]] = True  # or-opt segments up to 3 long
+                    dirty[new_prev[new_prev[moved]]] = True
+                    tour, cost = new, float(costs[k])
+                    changed = True
+                    continue
+            dirty[tour[i]] = False
+            if time.perf_counter() > deadline:
+                break
+        if not changed:
+            break
+    return tour, cost
+
+
 def improve_tour(
-    graph: LegGraph, tour: np.ndarray, time_limit_s: float = 20.0, neighbours: int = 12
+    graph: LegGraph,
+    tour: np.ndarray,
+    time_limit_s: float = 20.0,
+    neighbours: int = 12,
+    kicks: int = 0,
+    seed: int = 0,
 ) -> np.ndarray:
-    """2-opt and or-opt (segments of 1-3, both orientations) until no move improves the full
-    cost (best improving move per batch) or the time limit is reached. Node 0 stays first.
-    Only moves creating an edge to one of a node's `neighbours` cheapest partners are tried."""
+    """2-opt and or-opt (segments of 1-3, both orientations) with the full cost (turns
+    included) until no move improves; then `kicks` rounds of iterated local search (random
+    double-bridge kick in a window of 40 positions, local search, keep if better). Node 0 stays
+    first. Only moves creating an edge to one of a node's `neighbours` cheapest partners are
+    tried. Stops at `time_limit_s`."""
     tour = np.asarray(tour, dtype=int).copy()
     m = len(tour)
     if m < 4:
         return tour
-    order = np.argsort(graph.cost, axis=1)[:, 1 : neighbours + 1]
-    near = np.zeros(graph.cost.shape, dtype=bool)
-    near[np.arange(len(near))[:, None], order] = True
-    near |= near.T
-    best = float(graph.tour_costs(tour)[0])
     deadline = time.perf_counter() + time_limit_s
-    improved = True
-    passes = 0
-    while improved and time.perf_counter() < deadline:
-        improved = False
-        passes += 1
-        batches: list[tuple[str, int, int, bool]] = [("2opt", i, 0, False) for i in range(1, m - 1)]
-        for length in (1, 2, 3):
-            for i in range(1, m - length + 1):
-                batches.append(("or", i, length, False))
-                if length > 1:
-                    batches.append(("or", i, length, True))
-        for kind, i, length, rev in batches:
-            if kind == "2opt":
-                cand = _two_opt_candidates(tour, i, near)
-            else:
-                if i + length > m:
-                    continue
-                cand = _or_opt_candidates(tour, i, length, rev, near)
-            if len(cand) == 0:
-                continue
-            costs = graph.tour_costs(cand)
-            k = int(np.argmin(costs))
-            if costs[k] < best - 1e-7:
-                best = float(costs[k])
-                tour = cand[k].copy()
-                improved = True
-            if time.perf_counter() > deadline:
-                log.info("tour improvement stopped at the time limit (%.1f s)", time_limit_s)
-                break
-    log.debug("tour improvement: %d passes, cost %.1f", passes, best)
+    near = _near_matrix(graph.cost, neighbours)
+    n_nodes = len(graph.nodes)
+    cost = float(graph.tour_costs(tour)[0])
+    tour, cost = _local_search(graph, tour, cost, near, np.ones(n_nodes, dtype=bool), deadline)
+    rng = np.random.default_rng(seed)
+    accepted = 0
+    for _ in range(kicks if m >= 8 else 0):
+        if time.perf_counter() > deadline:
+            log.info("tour improvement stopped at the time limit (%.1f s)", time_limit_s)
+            break
+        lo = int(rng.integers(1, max(2, m - 40)))
+        p1, p2, p3 = np.sort(rng.choice(np.arange(lo, min(m, lo + 40)), 3, replace=False))
+        if p1 == p2 or p2 == p3:
+            continue
+        kicked = np.concatenate([tour[:p1], tour[p2:p3], tour[p1:p2], tour[p3:]])
+        dirty = np.zeros(n_nodes, dtype=bool)
+        dirty[kicked[[p1 - 1, p1, p2 - 1, p2, p3 - 1, p3 % m]]] = True
+        dirty[tour[[p1 - 1, p1, p2 - 1, p2, p3 - 1, p3 % m]]] = True
+        new, new_cost = _local_search(
+            graph, kicked, float(graph.tour_costs(kicked)[0]), near, dirty, deadline
+        )
+        if new_cost < cost - 1e-7:
+            tour, cost = new, new_cost
+            accepted += 1
+    log.debug("tour improvement: cost %.1f, %d kick(s) accepted", cost, accepted)
     return tour
 
 
@@ -483,21 +571,31 @@ def plan_tour(
     takeoff_local_m: np.ndarray,
     checker: LegChecker,
     params: PathParams,
+    viewpoint_ids: Sequence[int] | None = None,
 ) -> TourPlan:
-    """Build the safe-leg graph on [takeoff point, viewpoints (n, 3)] and the improved tour."""
+    """Build the safe-leg graph on [takeoff point, viewpoints (n, 3)] and the improved tour.
+    `viewpoint_ids` (n,) only name the viewpoints in error messages."""
     t0 = time.perf_counter()
     nodes = np.vstack([np.asarray(takeoff_local_m, float).reshape(1, 3), viewpoints_local_m])
-    graph = LegGraph(nodes, checker, params)
+    n = len(nodes) - 1
+    ids = list(viewpoint_ids) if viewpoint_ids is not None else list(range(n))
+    labels = ["the takeoff point", *(f"viewpoint {v}" for v in ids)]
+    graph = LegGraph(nodes, checker, params, labels)
     if graph.unreachable:
         i, j = graph.unreachable[0]
+        cut = sorted({k for pair in graph.unreachable for k in pair})
         raise PlanningError(
-            f"{len(graph.unreachable)} pair(s) have no safe route, e.g. nodes {i} and {j} "
-            "(node 0 is the takeoff point, node k viewpoint #k-1)"
+            f"{len(graph.unreachable)} pair(s) have no safe route, e.g. {labels[i]} and "
+            f"{labels[j]}; involved: {', '.join(labels[k] for k in cut[:10])}"
         )
     t1 = time.perf_counter()
     greedy = greedy_tour(graph)
     greedy_cost = float(graph.tour_costs(greedy)[0])
-    tour = improve_tour(graph, greedy, params.improve_time_s) if params.improve else greedy
+    tour = (
+        improve_tour(graph, greedy, params.improve_time_s, kicks=params.improve_kicks)
+        if params.improve
+        else greedy
+    )
     cost = float(graph.tour_costs(tour)[0])
     t2 = time.perf_counter()
     bound = held_karp_bound(graph.cost, upper_bound=graph.tour_edge_cost(tour))

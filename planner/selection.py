@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, gather
+from pnd_fly.planner.clustering import Histograms, gather, ranges
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
@@ -141,16 +141,15 @@ def select_views(
             np.bincount(cam[idx], minlength=n_cams)
         )
 
-    scratch = np.zeros((n_cams, n_cells), dtype=bool)
-
     def occupied(cams: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """(n_cams,) number of distinct image cells among the pairs (cams, cells)."""
-        scratch[cams, cells] = True
-        out = np.count_nonzero(scratch, axis=1)
-        scratch[cams, cells] = False
-        return out
+        hits = np.bincount(cams * n_cells + cells, minlength=n_cams * n_cells)
+        return np.count_nonzero(hits.reshape(n_cams, n_cells), axis=1)
 
     cells_seen = np.maximum(occupied(cam, cell), 1)
+    # Pair attributes in triangle order, so gathering the pairs of a set of triangles reads
+    # contiguous runs.
+    cam_t, tri_t, cell_t = cam[h.tri_order], tri[h.tri_order], cell[h.tri_order]
 
     selected: list[int] = []
     overlaps: list[float] = []
@@ -197,12 +196,15 @@ def select_views(
         # Overlap of every other candidate with c, over the triangle centres both see.
         t_all = tri[own_all]
         cell_in_new[t_all] = cell[own_all]
-        shared = gather(h.tri_ptr, h.tri_order, t_all)
-        shared = shared[cam[shared] != c]
-        in_other = occupied(cam[shared], cell[shared]) / cells_seen
-        in_new = occupied(cam[shared], cell_in_new[tri[shared]]) / cells_seen[c]
+        # Only cameras that could still be chosen and do not yet overlap enough matter.
+        open_cam = ~chosen & (support > 0) & (best_overlap <= overlap_threshold)
+        shared = ranges(h.tri_ptr, t_all)  # positions in triangle order
+        shared = shared[open_cam[cam_t[shared]]]
+        sc, st = cam_t[shared], tri_t[shared]
+        in_other = occupied(sc, cell_t[shared]) / cells_seen
+        in_new = occupied(sc, cell_in_new[st]) / cells_seen[c]
         ov = np.minimum(in_other, in_new)
-        ov[np.bincount(cam[shared], minlength=n_cams) < min_shared] = 0.0
+        ov[np.bincount(sc, minlength=n_cams) < min_shared] = 0.0
         np.maximum(best_overlap, ov, out=best_overlap)
         cell_in_new[t_all] = -1
         n_done = int(np.count_nonzero(done[reconstructable]))

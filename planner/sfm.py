@@ -207,6 +207,76 @@ def run_sfm_check(
     seconds["render"] = time.perf_counter() - t0
 
     pycolmap.set_random_seed(seed)
+    previous_level = pycolmap.logging.minloglevel
+    if not log.isEnabledFor(logging.DEBUG):
+        pycolmap.logging.minloglevel = 2  # COLMAP INFO and WARNING lines only with -vv
+    try:
+        models, pairs_matched = _colmap(
+            pycolmap,
+            work,
+            images_dir,
+            names,
+            camera,
+            downscale,
+            n,
+            pos,
+            rot,
+            mesh,
+            visible,
+            exhaustive_max_views,
+            min_shared_fraction,
+            pair_max_angle_deg,
+            max_pairs_per_view,
+            max_features,
+            num_threads,
+            seed,
+            report,
+            seconds,
+        )
+    finally:
+        pycolmap.logging.minloglevel = previous_level
+
+    t0 = time.perf_counter()
+    report("analysis", 0, 1)
+    result = _score(models, names, pos, mesh)
+    seconds["analysis"] = time.perf_counter() - t0
+    report("analysis", 1, 1)
+    if not keep_files:
+        shutil.rmtree(work, ignore_errors=True)
+    return SfmResult(
+        images=n,
+        downscale=downscale,
+        texture_cell_m=texture_cell_m,
+        pairs_matched=pairs_matched,
+        models=len(models),
+        seconds=seconds,
+        **result,
+    )
+
+
+def _colmap(
+    pycolmap: Any,
+    work: Path,
+    images_dir: Path,
+    names: list[str],
+    camera: Camera,
+    downscale: int,
+    n: int,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    mesh: trimesh.Trimesh,
+    visible: np.ndarray | None,
+    exhaustive_max_views: int,
+    min_shared_fraction: float,
+    pair_max_angle_deg: float,
+    max_pairs_per_view: int,
+    max_features: int,
+    num_threads: int,
+    seed: int,
+    report: Progress,
+    seconds: dict[str, float],
+) -> tuple[dict[int, Any], int]:
+    """Features, matching and incremental mapping; returns (models, pairs matched)."""
     db = work / "database.db"
     k = downscale
     reader = pycolmap.ImageReaderOptions()
@@ -278,23 +348,7 @@ def run_sfm_check(
         db, images_dir, work / "sparse", options=options, next_image_callback=next_image
     )
     seconds["mapping"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    report("analysis", 0, 1)
-    result = _score(models, names, pos, mesh)
-    seconds["analysis"] = time.perf_counter() - t0
-    report("analysis", 1, 1)
-    if not keep_files:
-        shutil.rmtree(work, ignore_errors=True)
-    return SfmResult(
-        images=n,
-        downscale=downscale,
-        texture_cell_m=texture_cell_m,
-        pairs_matched=pairs_matched,
-        models=len(models),
-        seconds=seconds,
-        **result,
-    )
+    return models, pairs_matched
 
 
 def _score(

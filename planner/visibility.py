@@ -20,10 +20,22 @@ RAY_EPS_M = 0.01  # ray origins are lifted this far off the surface along the no
 
 
 def embree_intersector(mesh: trimesh.Trimesh) -> trimesh.ray.ray_pyembree.RayMeshIntersector:
-    """The Embree ray intersector for `mesh` (raises ImportError without embreex)."""
+    """trimesh's Embree ray intersector for `mesh`, in metres (no rescaling: `load_mesh` has
+    already refused meshes far from the origin or of absurd size)."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    return RayMeshIntersector(mesh)
+    return RayMeshIntersector(mesh, scale_to_box=False)
+
+
+def _run(intersector, origins: np.ndarray, directions: np.ndarray, **kwargs):
+    """One batched Embree query through trimesh's Embree scene. trimesh's public methods cast
+    unbounded rays; the scene's `run` also takes the ray lengths (`dists`), which is what a
+    segment test needs, and returns hit distances (`output=1`)."""
+    return intersector._scene.run(
+        np.ascontiguousarray(origins, dtype=np.float32),
+        np.ascontiguousarray(directions, dtype=np.float32),
+        **kwargs,
+    )
 
 
 def first_hit_distance(
@@ -31,38 +43,26 @@ def first_hit_distance(
 ) -> np.ndarray:
     """(n, 3) origins, (n, 3) unit directions -> (n,) distance to the first hit (inf if none)."""
     origins = np.asarray(origins, dtype=float).reshape(-1, 3)
-    directions = np.asarray(directions, dtype=float).reshape(-1, 3)
-    out = np.full(len(origins), np.inf)
     if len(origins) == 0:
-        return out
+        return np.zeros(0)
     intersector = intersector or embree_intersector(mesh)
-    tri = intersector.intersects_first(origins, directions)
-    hit = tri >= 0
-    n = mesh.face_normals[tri[hit]]
-    p0 = mesh.triangles[tri[hit], 0]
-    denom = np.einsum("ij,ij->i", n, directions[hit])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.einsum("ij,ij->i", n, p0 - origins[hit]) / denom
-    # A ray grazing the plane of the hit face gives an unusable t: count it as a hit at 0.
-    out[hit] = np.where(np.isfinite(t), np.maximum(t, 0.0), 0.0)
-    return out
+    result = _run(intersector, origins, np.asarray(directions).reshape(-1, 3), output=1)
+    return np.where(result["primID"] >= 0, result["tfar"].astype(float), np.inf)
 
 
 def segment_clear(
-    mesh: trimesh.Trimesh,
-    points: np.ndarray,
-    normals: np.ndarray,
-    targets: np.ndarray,
-    intersector=None,
+    mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, targets: np.ndarray, intersector=None
 ) -> np.ndarray:
     """(n,) True where the segment from surface point `points` (lifted along its `normals`)
     to `targets` crosses no part of the mesh."""
-    origins = points + RAY_EPS_M * normals
-    d = targets - origins
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    intersector = intersector or embree_intersector(mesh)
+    origins = (points + RAY_EPS_M * normals).astype(np.float32)
+    d = targets.astype(np.float32) - origins
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
     d /= length[:, None]
-    hit = first_hit_distance(mesh, origins, d, intersector)
-    return hit >= length
+    return _run(intersector, origins, d, dists=length) < 0
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,8 @@ def visible_pairs(
     tn = np.einsum("ij,ij->i", centres, normals)
     cc2 = np.einsum("ij,ij->i", centres, centres)
     parts: list[tuple[np.ndarray, ...]] = []
+    n_rays = 0
+    intersector = intersector or embree_intersector(mesh)
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
     half_w, half_h = 0.5 * camera.width_px, 0.5 * camera.height_px
     # Dense (c, n) tests in float32, built from BLAS products only.
@@ -133,19 +135,21 @@ def visible_pairs(
         ok &= np.abs(fx * x + (cx - half_w) * z) < half_w * z
         ok &= np.abs(fy * y + (cy - half_h) * z) < half_h * z
         ci, ti = np.nonzero(ok)
-        zz = z[ci, ti].astype(float)
+        zz = z[ci, ti]
         u = fx * x[ci, ti] / zz + cx
         v = fy * y[ci, ti] / zz + cy
         cos = along[ci, ti] / np.sqrt(np.maximum(dist2[ci, ti], 1e-12))
-        angle = np.arccos(np.clip(cos.astype(float), -1.0, 1.0))
-        parts.append((ci + start, ti, angle, u, v, zz))
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        n_rays += len(ci)
+        clear = segment_clear(mesh, centres[ti], normals[ti], C[ci], intersector)
+        parts.append((
+            (ci[clear] + start).astype(np.int32), ti[clear].astype(np.int32), angle[clear],
+            u[clear].astype(np.float32), v[clear].astype(np.float32), zz[clear].astype(np.float32),
+        ))
         if progress:
             progress(c)
     if not parts:
-        e = np.zeros(0)
-        return Pairs(e.astype(int), e.astype(int), e, e, e, e, 0)
+        i, f = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
+        return Pairs(i, i, f, f, f, f, n_rays)
     cam, tri, angle, u, v, z = (np.concatenate(x) for x in zip(*parts, strict=True))
-    clear = segment_clear(mesh, centres[tri], normals[tri], positions[cam], intersector)
-    return Pairs(
-        cam[clear], tri[clear], angle[clear], u[clear], v[clear], z[clear], n_tested=len(cam)
-    )
+    return Pairs(cam, tri, angle, u, v, z, n_tested=n_rays)

@@ -68,6 +68,14 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("SYS_AUTOSTART", 10040, True, "airframe (SIH quadrotor)"),
     ParamSpec("COM_RC_IN_MODE", 1, True, "RC input: 1 = joystick only (no RC)"),
     ParamSpec("COM_ARM_WO_GPS", 0, True, "allow arming without GPS"),
+    ParamSpec("LNDMC_ALT_MAX", -1.0, False, "max flight altitude (m), -1 off (not enforced)"),
+    ParamSpec("RTL_TYPE", 0, True, "RTL type (only 0, return to home, is simulated)"),
+    ParamSpec("NAV_RCL_ACT", 2, True, "RC-loss action (no RC in the sim: unused)"),
+    ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, False, "max climb speed (m/s, not enforced)"),
+    ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, False, "max descent speed (m/s, not enforced)"),
+    ParamSpec("MNT_MODE_IN", 4, True, "gimbal input: 4 = MAVLink gimbal protocol v2"),
+    ParamSpec("MIS_MNT_YAW_CTL", 0, True, "mission gimbal yaw control"),
+    ParamSpec("CAM_CAP_FBACK", 0, True, "camera capture feedback"),
 )
 
 _SPECS_BY_NAME = {p.name: p for p in PARAM_SPECS}

@@ -110,7 +110,10 @@ def test_open_mesh_and_bad_input() -> None:
     assert not ch.legs_safe(np.array([[-10.0, 0.0, 0.0]]), np.array([[10.0, 0.0, 0.0]]))[0]
     assert ch.legs_safe(np.array([[-10.0, 7.0, 0.0]]), np.array([[10.0, 7.0, 0.0]]))[0]
     with pytest.raises(MeshError):
-        LegChecker(m, 0.0, 0.0)
+        LegChecker(m, -1.0, 0.0)
+    zero = LegChecker(m, 0.0, 0.0, ground_z_m=-5.0)  # margin 0: only crossing is unsafe
+    assert zero.legs_safe(np.array([[-10.0, 5.01, 0.0]]), np.array([[10.0, 5.01, 0.0]]))[0]
+    assert not zero.legs_safe(np.array([[-10.0, 4.9, 0.0]]), np.array([[10.0, 4.9, 0.0]]))[0]
     with pytest.raises(MeshError):
         LegChecker(trimesh.Trimesh(), 1.0, 0.0)
 

@@ -24,16 +24,42 @@ from pnd_fly.planner.viewpoints import Viewpoint, ViewpointSet
 CAM = Camera("test", 800, 600, 8.0, 0.01, 800.0, 800.0, 400.0, 300.0)
 
 
-def gabled_house(length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0) -> trimesh.Trimesh:
+def gabled_house(
+    length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0
+) -> trimesh.Trimesh:
     """A box house with a gabled roof (ridge along x), no floor, outward normals."""
     L, W, h, H = length, width, eave, ridge
     v = np.array(
-        [[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0], [0, 0, h], [L, 0, h], [L, W, h], [0, W, h],
-         [0, W / 2, H], [L, W / 2, H]],
+        [
+            [0, 0, 0],
+            [L, 0, 0],
+            [L, W, 0],
+            [0, W, 0],
+            [0, 0, h],
+            [L, 0, h],
+            [L, W, h],
+            [0, W, h],
+            [0, W / 2, H],
+            [L, W / 2, H],
+        ],
         dtype=float,
     )
-    f = [[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [5, 6, 9], [2, 3, 7], [2, 7, 6], [3, 0, 4],
-         [3, 4, 7], [7, 4, 8], [4, 5, 9], [4, 9, 8], [6, 7, 8], [6, 8, 9]]
+    f = [
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [5, 6, 9],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+        [7, 4, 8],
+        [4, 5, 9],
+        [4, 9, 8],
+        [6, 7, 8],
+        [6, 8, 9],
+    ]
     return trimesh.Trimesh(v, np.array(f), process=False)
 
 
@@ -106,7 +132,8 @@ def test_e_optimality_two_views_matches_closed_form() -> None:
 def _wall_with_occluder() -> tuple[trimesh.Trimesh, int]:
     wall = trimesh.creation.box(extents=(20.0, 0.2, 10.0))
     occluder = trimesh.creation.box(
-        extents=(2.0, 0.2, 2.0), transform=trimesh.transformations.translation_matrix((0.0, -3.0, 0.0))
+        extents=(2.0, 0.2, 2.0),
+        transform=trimesh.transformations.translation_matrix((0.0, -3.0, 0.0)),
     )
     return trimesh.util.concatenate([wall, occluder]), len(wall.faces)
 
@@ -143,8 +170,20 @@ def test_occlusion_frustum_and_angle() -> None:
 def test_triangulation_angle_and_bins() -> None:
     wall = trimesh.creation.box(extents=(40.0, 0.2, 10.0))
     a = np.radians(15.0)
-    pos = np.array([[10 * np.sin(a), -0.1 - 10 * np.cos(a), 0.0], [-10 * np.sin(a), -0.1 - 10 * np.cos(a), 0.0]])
-    ev = evaluate_views(pos, look_at(pos, np.array([[0.0, -0.1, 0.0]] * 2)), CAM, wall, max_edge_m=0.25, gsd_m=0.0125)
+    pos = np.array(
+        [
+            [10 * np.sin(a), -0.1 - 10 * np.cos(a), 0.0],
+            [-10 * np.sin(a), -0.1 - 10 * np.cos(a), 0.0],
+        ]
+    )
+    ev = evaluate_views(
+        pos,
+        look_at(pos, np.array([[0.0, -0.1, 0.0]] * 2)),
+        CAM,
+        wall,
+        max_edge_m=0.25,
+        gsd_m=0.0125,
+    )
     c = ev.mesh.triangles_center
     middle = np.isclose(c[:, 1], -0.1) & (np.linalg.norm(c[:, [0, 2]], axis=1) < 0.2)
     assert middle.any()
@@ -153,3 +192,44 @@ def test_triangulation_angle_and_bins() -> None:
     assert not ev.condition1[middle].any()
     assert np.all(np.isfinite(ev.uncertainty_mm[middle]))
     assert ev.reference_distance_m == pytest.approx(10.0)
+
+
+def _mission_dir(path: Path, pos: np.ndarray, R: np.ndarray) -> Path:
+    path.mkdir(parents=True)
+    mesh = gabled_house()
+    mesh.export(path / "mesh.ply")
+    vs = viewpoint_set(pos, R)
+    from dataclasses import replace
+
+    replace(vs, mesh_file=path / "mesh.ply").save(path / "viewpoints.json")
+    return path
+
+
+def test_cli_compares_plans(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from pnd_fly.cli import main
+
+    pos, R = plan_orbit(gabled_house(), CAM, 0.01, 3.0, 2.0)
+    good = _mission_dir(tmp_path / "orbit", pos, R)
+    sparse = _mission_dir(tmp_path / "sparse", pos[::5], R[::5])
+    out = tmp_path / "out"
+    assert main(["evaluate", str(good), str(sparse), "-o", str(out), "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert [r["label"] for r in results] == ["orbit", "sparse"]
+    assert results[0]["summary"]["reconstructed_pct"] > results[1]["summary"]["reconstructed_pct"]
+    assert results[0]["flight"] is None  # no mission.json
+    for label in ("orbit", "sparse"):
+        for name in ("evaluation.json", "evaluation.png", "uncertainty.ply", "views.ply"):
+            assert (out / label / name).exists()
+    comparison = json.loads((out / "comparison.json").read_text())
+    assert comparison["format"] == "pnd-fly-evaluation-comparison" and len(comparison["plans"]) == 2
+    assert (out / "comparison.png").exists()
+    # table output, single plan, default output folder
+    assert main(["evaluate", str(good)]) == 0
+    assert "reconstructed" in capsys.readouterr().out
+    assert (good / "evaluation" / "evaluation.json").exists()
+    # bad input: one line, exit code 2
+    assert main(["evaluate", str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("pnd-fly evaluate: error:") and len(err.strip().splitlines()) == 1

@@ -224,3 +224,31 @@ def test_exports(built: tuple[Path, Mission, ViewpointSet]) -> None:
     assert t[-1] == pytest.approx(
         mission.sorties[0].time_s - mission.parameters["landing_overhead_s"], abs=0.2
     )
+
+
+def test_cli_arguments() -> None:
+    import argparse
+
+    from pnd_fly.commands import mission_args
+
+    parser = argparse.ArgumentParser()
+    mission_args.add_arguments(parser)
+    args = parser.parse_args(
+        ["--launch", "1,2.5", "--speed", "4", "--endurance-min", "12", "--reserve", "0.3", "--turn-weight", "0"]
+    )
+    params = mission_args.params_from_args(args)
+    assert params.cruise_speed_m_s == 4.0 and params.endurance_s == 720.0
+    assert params.budget_s == pytest.approx(504.0) and params.turn_weight_m_per_rad == 0.0
+    local, latlon = mission_args.launch_from_args(args)
+    assert latlon is None and local is not None and local.tolist() == [1.0, 2.5]
+    args = parser.parse_args(["--launch-latlon", "47.07,15.44", "--no-improve"])
+    assert mission_args.launch_from_args(args) == (None, (47.07, 15.44))
+    assert mission_args.params_from_args(args).improve is False
+    assert mission_args.params_from_args(parser.parse_args([])) == PathParams()
+    for bad in (["--launch", "1"], ["--launch", "a,b"], ["--launch-latlon", "95,10"], ["--launch", "1,2", "--launch-latlon", "1,2"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args(bad)
+    with pytest.raises(InputError, match="reserve"):
+        mission_args.params_from_args(parser.parse_args(["--reserve", "1.5"]))
+    with pytest.raises(InputError, match="cruise_speed_m_s"):
+        mission_args.params_from_args(parser.parse_args(["--speed", "0"]))

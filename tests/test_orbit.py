@@ -16,16 +16,42 @@ from pnd_fly.planner.render import first_hits, ray_intersector
 CAM = Camera("test", 800, 600, 8.0, 0.01, 800.0, 800.0, 400.0, 300.0)
 
 
-def gabled_house(length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0) -> trimesh.Trimesh:
+def gabled_house(
+    length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0
+) -> trimesh.Trimesh:
     """A box house with a gabled roof (ridge along x), no floor, outward normals."""
     L, W, h, H = length, width, eave, ridge
     v = np.array(
-        [[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0], [0, 0, h], [L, 0, h], [L, W, h], [0, W, h],
-         [0, W / 2, H], [L, W / 2, H]],
+        [
+            [0, 0, 0],
+            [L, 0, 0],
+            [L, W, 0],
+            [0, W, 0],
+            [0, 0, h],
+            [L, 0, h],
+            [L, W, h],
+            [0, W, h],
+            [0, W / 2, H],
+            [L, W / 2, H],
+        ],
         dtype=float,
     )
-    f = [[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [5, 6, 9], [2, 3, 7], [2, 7, 6], [3, 0, 4],
-         [3, 4, 7], [7, 4, 8], [4, 5, 9], [4, 9, 8], [6, 7, 8], [6, 8, 9]]
+    f = [
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [5, 6, 9],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+        [7, 4, 8],
+        [4, 5, 9],
+        [4, 9, 8],
+        [6, 7, 8],
+        [6, 8, 9],
+    ]
     return trimesh.Trimesh(v, np.array(f), process=False)
 
 
@@ -52,7 +78,10 @@ def test_orbit_geometry() -> None:
     assert pos[:, 2].min() >= 2.0 - 1e-9
     # pitch within the gimbal limits
     pitch = np.degrees(np.arcsin(R[:, 2, 2]))
-    assert pitch.min() >= CAM.gimbal_pitch_min_deg - 1e-6 and pitch.max() <= CAM.gimbal_pitch_max_deg + 1e-6
+    assert (
+        pitch.min() >= CAM.gimbal_pitch_min_deg - 1e-6
+        and pitch.max() <= CAM.gimbal_pitch_max_deg + 1e-6
+    )
     # ring views look at the facade: the optical axis hits the mesh (corner views may graze it)
     tri, _ = first_hits(ray_intersector(mesh), pos[ring], R[ring, :, 2])
     assert np.mean(tri >= 0) >= 0.9

@@ -224,7 +224,9 @@ def test_launch_inside_or_too_close_is_refused(tmp_path: Path) -> None:
 
 def test_viewpoint_within_margin_is_refused(tmp_path: Path) -> None:
     pts = np.vstack([ring(5), [[-11.0, 0.0, 4.0]]])
-    with pytest.raises(PlanningError, match="violate the margin"):
+    with pytest.raises(
+        PlanningError, match=r"violate the 3 m margin .* viewpoint 105 \(1.00 m from"
+    ):
         build_mission(viewpoint_set(pts), box_mesh(), tmp_path, PathParams())
 
 
@@ -249,3 +251,53 @@ def test_default_and_latlon_launch(tmp_path: Path) -> None:
     )
     assert np.allclose(m2.launch_local_m, launch, atol=1e-3)
     assert m2.sorties[0].items[0].lat_deg == pytest.approx(mission.launch_lat_deg, abs=1e-9)
+
+
+def test_example_house_open_mesh(tmp_path: Path) -> None:
+    """The example house (no floor faces, roof overhangs, chimney): every leg keeps the margin."""
+    from pnd_fly.planner.examples import example_mesh
+
+    mesh = example_mesh("house")
+    rng = np.random.default_rng(8)
+    ch = LegChecker(mesh, MARGIN, MIN_H)
+    pts, face = trimesh.sample.sample_surface(mesh, 400, seed=8)
+    cand = pts + mesh.face_normals[face] * rng.uniform(4.0, 7.0, (len(pts), 1))
+    ok = (cand[:, 2] >= MIN_H + 0.1) & (ch.clearance_m(cand) >= MARGIN + 0.1)
+    vs = viewpoint_set(cand[ok][:30])
+    mission = build_mission(vs, mesh, tmp_path, PathParams(endurance_s=300.0))
+    assert sum(len(s.viewpoint_ids) for s in mission.sorties) == len(vs.viewpoints)
+    assert_path_clear(mission, mesh)
+    # a launch point inside the open house (no floor) is refused by the climb check
+    with pytest.raises(InputError, match="inside the building"):
+        build_mission(vs, mesh, tmp_path, PathParams(), launch_local_m=np.array([4.0, 3.0]))
+
+
+def test_unreachable_viewpoint_is_a_planning_error(tmp_path: Path) -> None:
+    """A viewpoint in a closed cavity: no direct leg, no climb-over, no route."""
+    outer = trimesh.creation.box(extents=(30.0, 30.0, 30.0))
+    inner = trimesh.creation.box(extents=(16.0, 16.0, 16.0))
+    inner.invert()
+    shell = trimesh.util.concatenate([outer, inner])
+    shell.apply_translation((0.0, 0.0, 15.0))
+    pts = np.array([[2.0, 0.0, 15.0], [-25.0, 0.0, 10.0], [25.0, 0.0, 10.0]])
+    with pytest.raises(PlanningError, match=r"no safe route.*viewpoint 100"):
+        build_mission(
+            viewpoint_set(pts), shell, tmp_path, PathParams(), launch_local_m=np.array([-30.0, 0.0])
+        )
+
+
+def test_small_tour_matches_brute_force() -> None:
+    """With turn and altitude penalties, the improved tour equals the exact optimum (all
+    permutations) on small instances."""
+    import itertools
+
+    mesh = box_mesh()
+    params = PathParams(turn_weight_m_per_rad=4.0, alt_weight=1.5)
+    for seed in (1, 2, 3):
+        ch = LegChecker(mesh, MARGIN, MIN_H)
+        plan = plan_tour(ring(7, seed=seed), np.array([-25.0, 0.0, 10.0]), ch, params)
+        perms = np.array(list(itertools.permutations(range(1, 8))))
+        tours = np.c_[np.zeros(len(perms), dtype=int), perms]
+        best = plan.graph.tour_costs(tours).min()
+        assert plan.graph.tour_costs(plan.tour)[0] == pytest.approx(best, rel=1e-9)
+        assert plan.summary["greedy_cost_m"] >= plan.summary["cost_m"]

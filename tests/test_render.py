@@ -33,7 +33,9 @@ def test_render_is_deterministic() -> None:
     mesh = _wall()
     pos, R = _facing_wall(5.0)
     a = render_view(mesh, CAM, pos, R, texture_cell_m=0.02)
-    b = render_view(trimesh.creation.box(extents=(20.0, 0.2, 10.0)), CAM, pos, R, texture_cell_m=0.02)
+    b = render_view(
+        trimesh.creation.box(extents=(20.0, 0.2, 10.0)), CAM, pos, R, texture_cell_m=0.02
+    )
     assert a.dtype == np.uint8 and a.shape == (240, 320)
     assert a.tobytes() == b.tobytes()
 

@@ -25,6 +25,7 @@ from pnd_fly.mission.report import (
     CSV_COLUMNS,
     ErrorStats,
     analyze_flight_log,
+    read_report,
     wrap_deg,
     write_report,
 )
@@ -320,7 +321,7 @@ def test_write_report_files(tmp_path: Path, mission: Path) -> None:
     for name in ("report.json", "viewpoints.csv", "report.html", "top_view.png", "altitude.png",
                  "error_along_flight.png", "error_hist.png"):  # fmt: skip
         assert (out / name).is_file(), name
-    summary = json.loads((out / "report.json").read_text())
+    summary = read_report(out / "report.json")
     assert summary["format"] == "pnd-fly-report" and summary["version"] == 1
     assert summary["errors"]["3d_m"]["mean"] == 0.825
     assert "building footprint from" in summary["figures"]["footprint"]
@@ -535,7 +536,7 @@ def test_cli_report(tmp_path: Path, mission: Path, capsys: pytest.CaptureFixture
     log = write_log(tmp_path / "flight.jsonl", mission)
     assert main(["report", str(log), "--no-refly"]) == 0
     out = capsys.readouterr().out
-    assert "4/5 captured" in out and "3d_m" in out and "0.825" in out
+    assert "4/5 captured" in out and "3D position error" in out and "0.825" in out
     assert (tmp_path / "flight_report" / "report.html").is_file()
     assert (
         main(["report", str(log), "-o", str(tmp_path / "r2"), "--tolerance", "1.25", "--no-refly"])
@@ -598,3 +599,10 @@ def test_report_of_a_refly_flight_never_clobbers_the_flown_folder(
     assert [
         v.id for v in ViewpointSet.load(tmp_path / "r2" / "refly" / "viewpoints.json").viewpoints
     ] == [13, 14]
+
+
+def test_relative_mission_dir_found_from_the_log_place(tmp_path: Path, mission: Path) -> None:
+    """The executor logs to MISSION_DIR/logs/ and names the mission as the user typed it."""
+    log = write_log(mission / "logs" / "sortie_01.jsonl", "some/where/else/mission")
+    rep = analyze_flight_log(read_flight_log(log))
+    assert rep.mission_dir == mission

@@ -17,16 +17,42 @@ CAM = Camera("test", 640, 480, 6.4, 0.01, 640.0, 640.0, 320.0, 240.0)
 HAVE_PYCOLMAP = importlib.util.find_spec("pycolmap") is not None
 
 
-def gabled_house(length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0) -> trimesh.Trimesh:
+def gabled_house(
+    length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0
+) -> trimesh.Trimesh:
     """A box house with a gabled roof (ridge along x), no floor, outward normals."""
     L, W, h, H = length, width, eave, ridge
     v = np.array(
-        [[0, 0, 0], [L, 0, 0], [L, W, 0], [0, W, 0], [0, 0, h], [L, 0, h], [L, W, h], [0, W, h],
-         [0, W / 2, H], [L, W / 2, H]],
+        [
+            [0, 0, 0],
+            [L, 0, 0],
+            [L, W, 0],
+            [0, W, 0],
+            [0, 0, h],
+            [L, 0, h],
+            [L, W, h],
+            [0, W, h],
+            [0, W / 2, H],
+            [L, W / 2, H],
+        ],
         dtype=float,
     )
-    f = [[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [5, 6, 9], [2, 3, 7], [2, 7, 6], [3, 0, 4],
-         [3, 4, 7], [7, 4, 8], [4, 5, 9], [4, 9, 8], [6, 7, 8], [6, 8, 9]]
+    f = [
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [5, 6, 9],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+        [7, 4, 8],
+        [4, 5, 9],
+        [4, 9, 8],
+        [6, 7, 8],
+        [6, 8, 9],
+    ]
     return trimesh.Trimesh(v, np.array(f), process=False)
 
 
@@ -57,7 +83,9 @@ def test_good_plan_reconstructs_better_than_sparse_plan(tmp_path: Path) -> None:
     mesh = gabled_house()
     pos, R = plan_orbit(mesh, CAM, 0.012, 3.0, 2.0, overlap=0.5)
     good = run_sfm_check(pos, R, CAM, mesh, tmp_path / "good", downscale=2, max_features=1024)
-    sparse = run_sfm_check(pos[::5], R[::5], CAM, mesh, tmp_path / "sparse", downscale=2, max_features=1024)
+    sparse = run_sfm_check(
+        pos[::5], R[::5], CAM, mesh, tmp_path / "sparse", downscale=2, max_features=1024
+    )
     assert good.images == len(pos) and sparse.images == len(pos[::5])
     assert good.registered / good.images >= 0.6
     assert good.registered / good.images > sparse.registered / sparse.images + 0.3
@@ -65,4 +93,9 @@ def test_good_plan_reconstructs_better_than_sparse_plan(tmp_path: Path) -> None:
     assert good.points_within_5cm_pct > 90.0
     assert good.camera_error_mean_m < 0.05
     assert (tmp_path / "good" / "images" / "view_0000.png").exists()
-    assert set(good.to_json()) >= {"registered", "points", "points_within_5cm_pct", "camera_error_max_m"}
+    assert set(good.to_json()) >= {
+        "registered",
+        "points",
+        "points_within_5cm_pct",
+        "camera_error_max_m",
+    }

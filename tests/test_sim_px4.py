@@ -41,9 +41,13 @@ async def test_px4_camera_answers_capture_with_px4_position() -> None:
 
         transport, _ = await loop.create_datagram_endpoint(P, remote_addr=("127.0.0.1", port))
         px4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        gpi = px4.global_position_int_encode(1000, 470708000, 154396000, 373000, 20000, 0, 0, 0, 9000)
+        gpi = px4.global_position_int_encode(
+            1000, 470708000, 154396000, 373000, 20000, 0, 0, 0, 9000
+        )
         transport.sendto(gpi.pack(px4))
-        cmd = px4.command_long_encode(1, 100, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 0, 1, 1, 0, 0, 0)
+        cmd = px4.command_long_encode(
+            1, 100, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 0, 1, 1, 0, 0, 0
+        )
         await asyncio.sleep(0.05)
         transport.sendto(cmd.pack(px4))
 
@@ -69,7 +73,9 @@ def test_check_px4_dir_rejects_non_build(tmp_path: Path) -> None:
 
 
 def test_px4_environment() -> None:
-    env = Px4Sitl(Px4Config(Path("/nonexistent"), HOME, speed=5, params={"NAV_ACC_RAD": 2})).environment()
+    env = Px4Sitl(
+        Px4Config(Path("/nonexistent"), HOME, speed=5, params={"NAV_ACC_RAD": 2})
+    ).environment()
     assert env["PX4_HOME_LAT"].startswith("47.0707") and env["PX4_SIM_SPEED_FACTOR"] == "5"
     assert env["PX4_PARAM_TRIG_MODE"] == "4" and env["PX4_PARAM_NAV_ACC_RAD"] == "2"
     assert env["PX4_SIM_MODEL"] == "sihsim_quadx"
@@ -81,9 +87,16 @@ def test_cli_runs_and_rejects_bad_input() -> None:
     parser = argparse.ArgumentParser()
     cmd.add_arguments(parser)
     port = free_udp_port()
-    args = parser.parse_args(["--udp", str(port), "--duration", "0.3", "--speed", "30", "--seed", "2"])
+    args = parser.parse_args(
+        ["--udp", str(port), "--duration", "0.3", "--speed", "30", "--seed", "2"]
+    )
     assert cmd.run(args) == 0
-    for bad in (["--home", "1,2"], ["--faults", "bogus@1"], ["--param", "FOO=1"], ["--wind", "x,1"]):
+    for bad in (
+        ["--home", "1,2"],
+        ["--faults", "bogus@1"],
+        ["--param", "FOO=1"],
+        ["--wind", "x,1"],
+    ):
         with pytest.raises(InputError):
             cmd.run(parser.parse_args(["--udp", str(port), "--duration", "0.1", *bad]))
 

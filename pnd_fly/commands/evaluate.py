@@ -19,18 +19,46 @@ VERSION = 1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("mission_dir", type=Path, help="folder with viewpoints.json (and mission.json)")
-    parser.add_argument("more_dirs", type=Path, nargs="*", metavar="MORE_DIRS", help="more plans to compare")
-    parser.add_argument("--sfm", action="store_true", help="render the views and run COLMAP (needs pycolmap)")
-    parser.add_argument("--downscale", type=int, default=4, metavar="K", help="render at 1/K resolution (default 4)")
     parser.add_argument(
-        "-o", "--output", type=Path, default=None, metavar="DIR",
+        "mission_dir", type=Path, help="folder with viewpoints.json (and mission.json)"
+    )
+    parser.add_argument(
+        "more_dirs", type=Path, nargs="*", metavar="MORE_DIRS", help="more plans to compare"
+    )
+    parser.add_argument(
+        "--sfm", action="store_true", help="render the views and run COLMAP (needs pycolmap)"
+    )
+    parser.add_argument(
+        "--downscale", type=int, default=4, metavar="K", help="render at 1/K resolution (default 4)"
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        metavar="DIR",
         help="output folder (default MISSION_DIR/evaluation; with several plans, one sub-folder each)",
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
-    parser.add_argument("--gsd-mm", type=float, default=None, help="target GSD for the expected accuracy (default: the plan's)")
-    parser.add_argument("--max-edge", type=float, default=1.0, metavar="M", help="evaluate on faces subdivided to this edge length (m, default 1)")
-    parser.add_argument("--min-bins", type=int, default=3, help="condition 1: views in at least this many 10-deg bins (default 3)")
+    parser.add_argument(
+        "--gsd-mm",
+        type=float,
+        default=None,
+        help="target GSD for the expected accuracy (default: the plan's)",
+    )
+    parser.add_argument(
+        "--max-edge",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="evaluate on faces subdivided to this edge length (m, default 1)",
+    )
+    parser.add_argument(
+        "--min-bins",
+        type=int,
+        default=3,
+        help="condition 1: views in at least this many 10-deg bins (default 3)",
+    )
 
 
 def _flight(directory: Path) -> dict[str, Any] | None:
@@ -38,20 +66,16 @@ def _flight(directory: Path) -> dict[str, Any] | None:
     path = directory / "mission.json"
     if not path.exists():
         return None
-    try:
-        from pnd_fly.mission.missionfile import Mission
-    except ImportError:
-        from pnd_fly.jsonfile import read_json
+    from pnd_fly.mission.missionfile import Mission
 
-        data = read_json(path)
-        sorties = data.get("sorties", []) if isinstance(data, dict) else []
-        lengths = [float(s.get("length_m", 0.0)) for s in sorties]
-        times = [float(s.get("time_s", 0.0)) for s in sorties]
-    else:
-        mission = Mission.load(path)
-        lengths = [float(s.length_m) for s in mission.sorties]
-        times = [float(s.time_s) for s in mission.sorties]
-    return {"sorties": len(lengths), "length_m": round(sum(lengths), 1), "time_s": round(sum(times), 1)}
+    mission = Mission.load(path)
+    lengths = [float(s.length_m) for s in mission.sorties]
+    times = [float(s.time_s) for s in mission.sorties]
+    return {
+        "sorties": len(lengths),
+        "length_m": round(sum(lengths), 1),
+        "time_s": round(sum(times), 1),
+    }
 
 
 def _labels(dirs: list[Path]) -> list[str]:
@@ -65,14 +89,18 @@ def _labels(dirs: list[Path]) -> list[str]:
     return labels
 
 
-def _sfm_progress() -> Any:
+def _sfm_progress(label: str) -> Any:
     state: dict[str, Any] = {"stage": None, "shown": -1}
 
     def progress(stage: str, done: int, total: int) -> None:
         step = max(1, total // 10)
         if stage != state["stage"] or done == total or done // step != state["shown"]:
             state["stage"], state["shown"] = stage, done // step
-            print(f"pnd-fly evaluate: sfm {stage} {done}/{total}", file=sys.stderr, flush=True)
+            print(
+                f"pnd-fly evaluate: {label}: sfm {stage} {done}/{total}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     return progress
 
@@ -136,8 +164,7 @@ def run(args: argparse.Namespace) -> int:
                 mesh,
                 out / "sfm",
                 downscale=args.downscale,
-                visible=evaluation.visible,
-                progress=_sfm_progress(),
+                progress=_sfm_progress(label),
             ).to_json()
         record = {
             "format": FORMAT,
@@ -168,7 +195,10 @@ def run(args: argparse.Namespace) -> int:
                 "format": COMPARISON_FORMAT,
                 "version": VERSION,
                 "plans": [
-                    {k: r[k] for k in ("label", "viewpoints_file", "method", "summary", "flight", "sfm")}
+                    {
+                        k: r[k]
+                        for k in ("label", "viewpoints_file", "method", "summary", "flight", "sfm")
+                    }
                     for r in results
                 ],
             },
@@ -200,7 +230,10 @@ def _print_table(results: list[dict[str, Any]]) -> None:
         ("images", lambda r: _fmt(r["summary"]["views"])),
         ("sorties", lambda r: _fmt((r["flight"] or {}).get("sorties"))),
         ("path length (m)", lambda r: _fmt((r["flight"] or {}).get("length_m"))),
-        ("flight time (min)", lambda r: _fmt(None if r["flight"] is None else r["flight"]["time_s"] / 60.0)),
+        (
+            "flight time (min)",
+            lambda r: _fmt(None if r["flight"] is None else r["flight"]["time_s"] / 60.0),
+        ),
         ("seen by >= 2 views (%)", lambda r: _fmt(r["summary"]["seen_ge2_pct"])),
         ("seen by >= 3 views (%)", lambda r: _fmt(r["summary"]["seen_ge3_pct"])),
         ("condition 1, angle bins (%)", lambda r: _fmt(r["summary"]["condition1_pct"])),
@@ -210,16 +243,34 @@ def _print_table(results: list[dict[str, Any]]) -> None:
         ("uncertainty median (mm)", lambda r: _fmt(r["summary"]["uncertainty_median_mm"])),
         ("uncertainty p95 (mm)", lambda r: _fmt(r["summary"]["uncertainty_p95_mm"])),
         ("GSD median (mm/px)", lambda r: _fmt(r["summary"]["gsd_median_mm"], 2)),
-        ("triangulation angle median (deg)", lambda r: _fmt(r["summary"]["triangulation_angle_median_deg"])),
+        (
+            "triangulation angle median (deg)",
+            lambda r: _fmt(r["summary"]["triangulation_angle_median_deg"]),
+        ),
     ]
     if any(r["sfm"] for r in results):
         rows += [
-            ("SfM registered", lambda r: "-" if not r["sfm"] else f"{r['sfm']['registered']}/{r['sfm']['images']}"),
+            (
+                "SfM registered",
+                lambda r: "-" if not r["sfm"] else f"{r['sfm']['registered']}/{r['sfm']['images']}",
+            ),
             ("SfM points", lambda r: _fmt((r["sfm"] or {}).get("points"))),
-            ("SfM points < 5 cm (%)", lambda r: _fmt((r["sfm"] or {}).get("points_within_5cm_pct"))),
-            ("SfM points < 50 cm (%)", lambda r: _fmt((r["sfm"] or {}).get("points_within_50cm_pct"))),
-            ("SfM camera error mean (m)", lambda r: _fmt((r["sfm"] or {}).get("camera_error_mean_m"), 3)),
-            ("SfM camera error max (m)", lambda r: _fmt((r["sfm"] or {}).get("camera_error_max_m"), 3)),
+            (
+                "SfM points < 5 cm (%)",
+                lambda r: _fmt((r["sfm"] or {}).get("points_within_5cm_pct")),
+            ),
+            (
+                "SfM points < 50 cm (%)",
+                lambda r: _fmt((r["sfm"] or {}).get("points_within_50cm_pct")),
+            ),
+            (
+                "SfM camera error mean (m)",
+                lambda r: _fmt((r["sfm"] or {}).get("camera_error_mean_m"), 3),
+            ),
+            (
+                "SfM camera error max (m)",
+                lambda r: _fmt((r["sfm"] or {}).get("camera_error_max_m"), 3),
+            ),
         ]
     for name, get in rows:
         table.add_row(name, *[get(r) for r in results])
@@ -228,5 +279,7 @@ def _print_table(results: list[dict[str, Any]]) -> None:
     for r in results:
         worst = r["summary"]["worst_regions"][:3]
         if worst:
-            text = "; ".join(f"{w['where']} {w['area_m2']:.1f} m2 at {w['centroid_local_m']}" for w in worst)
+            text = "; ".join(
+                f"{w['where']} {w['area_m2']:.1f} m2 at {w['centroid_local_m']}" for w in worst
+            )
             console.print(f"[bold]{r['label']}[/bold] worst regions: {text}")

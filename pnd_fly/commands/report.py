@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from pnd_fly.errors import InputError
     from pnd_fly.mission.report import write_report
+    from pnd_fly.mission.report_html import STAT_LABELS
 
     log_path: Path = args.flight_log
     if args.tolerance is not None and not (math.isfinite(args.tolerance) and args.tolerance > 0):
@@ -65,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
         rows.update(s["truth"])
     for name, st in rows.items():
         table.add_row(
-            name, str(st["n"]), *(_f(st[k]) for k in ("mean", "median", "rms", "p95", "max"))
+            STAT_LABELS.get(name, name),
+            str(st["n"]),
+            *(_f(st[k]) for k in ("mean", "median", "rms", "p95", "max")),
         )
     console.print(table)
     for w in s["warnings"]:

@@ -1,0 +1,24 @@
+"""Regenerate the example outputs: `python -m pnd_fly.examples_regen missions` writes the example
+meshes to examples/ and plans each into missions/<name>/ (viewpoints, mission, .plan, GeoJSON,
+KML, CSV) with the paper's camera, 8 mm GSD and 3 m margin, and r = 100 (l = 0.8 m; r = 50 takes minutes
+on the tower, see bench/)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from pnd_fly.planner.camera import load_camera
+from pnd_fly.planner.examples import write_examples
+from pnd_fly.planner.pipeline import PlanParams, plan_to_dir
+
+
+def main(out: str = "missions") -> None:
+    for mesh_path in write_examples("examples"):
+        vset, mission = plan_to_dir(mesh_path, Path(out) / mesh_path.stem, load_camera("lx3"), PlanParams(r=100.0))
+        n = 0 if mission is None else len(mission.sorties)
+        print(f"{mesh_path.stem}: {len(vset.viewpoints)} viewpoints, {n} sorties -> {Path(out) / mesh_path.stem}")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
