@@ -4,12 +4,19 @@ and a box, with synthetic viewpoints 4-8 m off the surface along the normals.
 
     .venv/bin/python bench/bench_path.py [--n 50 150 300] [--mesh house box]
 
-Measured (2 cores, this repository's venv; house: 7.5k triangles, margin 3 m, min height 2 m):
+Measured on this machine (2 cores; house subdivided to 15.6k triangles, margin 3 m, min
+height 2 m; default PathParams incl. 30 ILS kicks; all pairs checked):
 
-    mesh   n  pairs  blocked  legs_s  graph_s  tour_s  bound_s  build_s  improve%  gap%(turns 0)
-    house 150 11175    ...      see the report printed by the script
+    mesh  n   pairs  blocked  to FCL  pairs_s  graph_s  tour_s  build_mission_s  gap*
+    house 50   1225   66%      70%     0.16     0.17     0.9     1.1              0.7%
+    house 150 11175   57%      71%     1.4      1.5      2.5     5.0              1.9%
+    house 300 44850   57%      73%     5.2      6.3      6.6     13.8             5.0%
+    box   150 11175   71%      44%     0.05     0.25     2.3     3.1              2.6%
 
-The figures of the last run are in bench/bench_path.md when `--write` is given.
+    * gap of the tour optimised with turn_weight 0 to the Held-Karp bound (with turns the
+      bound covers only the leg part of the cost).
+
+`--write` puts the full table of the last run into bench/bench_path.md.
 """
 
 from __future__ import annotations

@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull, QhullError
 
 from pnd_fly import __version__
 from pnd_fly.errors import InputError, PlanningError
@@ -53,7 +52,12 @@ from pnd_fly.mission.missionfile import (
     MissionItem,
     Sortie,
 )
-from pnd_fly.planner.collision import LegChecker
+from pnd_fly.planner.collision import (
+    LegChecker,
+    distance_to_polygon,
+    footprint_polygon,
+    offset_polygon_boundary,
+)
 from pnd_fly.planner.path import PathParams, TourPlan, plan_tour
 from pnd_fly.planner.sorties import (
     landing_time_s,
@@ -67,60 +71,6 @@ from pnd_fly.planner.viewpoints import ViewpointSet
 log = logging.getLogger(__name__)
 
 NAN = math.nan
-
-
-def footprint_polygon(mesh: trimesh.Trimesh) -> np.ndarray:
-    """(m, 2) counter-clockwise convex hull of the mesh in plan view (local x, y; m)."""
-    xy = np.asarray(mesh.vertices[:, :2], dtype=float)
-    try:
-        hull = ConvexHull(xy)
-    except QhullError:
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
-    return xy[hull.vertices]
-
-
-def distance_to_polygon(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """(k,) signed distance (m) of 2-D points (k, 2) to the convex CCW polygon (m, 2):
-    positive outside, negative inside."""
-    a = poly
-    b = np.roll(poly, -1, axis=0)
-    e = b - a
-    ap = points[:, None, :] - a[None, :, :]
-    t = np.clip(
-        np.einsum("kmi,mi->km", ap, e) / np.maximum(np.einsum("mi,mi->m", e, e), 1e-18), 0, 1
-    )
-    closest = a[None] + t[..., None] * e[None]
-    d = np.linalg.norm(points[:, None, :] - closest, axis=2).min(axis=1)
-    cross = e[None, :, 0] * ap[..., 1] - e[None, :, 1] * ap[..., 0]
-    inside = np.all(cross >= 0, axis=1)
-    return np.where(inside, -d, d)
-
-
-def _offset_boundary(poly: np.ndarray, r: float, spacing: float = 0.5) -> np.ndarray:
-    """(k, 2) points on the boundary of the convex polygon grown by r (edges moved out, round
-    corners), about `spacing` apart."""
-    out = []
-    m = len(poly)
-    for k in range(m):
-        a, b = poly[k], poly[(k + 1) % m]
-        e = b - a
-        length = float(np.linalg.norm(e))
-        if length < 1e-12:
-            continue
-        normal = np.array([e[1], -e[0]]) / length  # outward for CCW
-        s = np.linspace(0.0, 1.0, max(2, int(length / spacing) + 1))
-        out.append(a[None] + s[:, None] * e[None] + r * normal[None])
-        # corner arc at b, from this edge's normal to the next edge's
-        e2 = poly[(k + 2) % m] - b
-        n2 = np.array([e2[1], -e2[0]]) / max(float(np.linalg.norm(e2)), 1e-12)
-        t1, t2 = math.atan2(normal[1], normal[0]), math.atan2(n2[1], n2[0])
-        sweep = (t2 - t1) % (2 * math.pi)
-        if sweep > math.pi:
-            sweep = 0.0
-        th = t1 + np.linspace(0.0, sweep, max(2, int(r * sweep / spacing) + 1))
-        out.append(b[None] + r * np.c_[np.cos(th), np.sin(th)])
-    return np.vstack(out) if out else np.zeros((0, 2))
 
 
 def takeoff_point(
@@ -165,7 +115,7 @@ def default_launch_point(
     poly = footprint_polygon(mesh)
     r = checker.margin_m + params.launch_clearance_m
     p = np.asarray(lowest_local_m, dtype=float)[:2]
-    candidates = _offset_boundary(poly, r)
+    candidates = offset_polygon_boundary(poly, r)
     if distance_to_polygon(p[None], poly)[0] >= r:
         candidates = np.vstack([p[None], candidates])
     order = np.argsort(np.linalg.norm(candidates - p, axis=1), kind="stable")

@@ -25,7 +25,8 @@ def bin_index(angle_rad: np.ndarray, bin_width_rad: float, max_angle_rad: float)
 def csr(keys: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
     """Group indices by integer key: returns (ptr (n_keys + 1,), order (p,)) so that the
     members of key k are order[ptr[k]:ptr[k + 1]]."""
-    order = np.argsort(keys, kind="stable")
+    small = n_keys < 2**31
+    order = np.argsort(keys.astype(np.int32) if small else keys, kind="stable")
     ptr = np.zeros(n_keys + 1, dtype=np.int64)
     np.cumsum(np.bincount(keys, minlength=n_keys), out=ptr[1:])
     return ptr, order
@@ -49,22 +50,25 @@ def gather(ptr: np.ndarray, order: np.ndarray, ids: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Histograms:
-    """Per-triangle viewing-angle histograms over the visibility pairs."""
+    """Per-triangle viewing-angle histograms over the visibility pairs.
 
-    pairs: Pairs
-    bin: np.ndarray  # (p,) bin of each pair
+    The pairs are stored sorted by (triangle, bin), with the pairs seen at more than the
+    maximum angle (kept for the overlap test only) in an extra slot after the last bin. So the
+    pairs of a triangle, and of one bin of one triangle, are contiguous runs; `cam_order` lists
+    the pairs of each camera.
+    """
+
+    pairs: Pairs  # sorted by slot = tri * (n_bins + 1) + bin
+    bin: np.ndarray  # (p,) bin of each pair (n_bins for pairs outside the histograms)
+    in_hist: np.ndarray  # (p,) bool: angle <= max angle
     n_bins: int
     n_cams: int
     n_tris: int
     cam_ptr: np.ndarray
     cam_order: np.ndarray
-    tri_ptr: np.ndarray
-    tri_order: np.ndarray
-    key_ptr: np.ndarray  # key = tri * n_bins + bin
-    key_order: np.ndarray
+    tri_ptr: np.ndarray  # (n_tris + 1,) pairs of triangle t: tri_ptr[t]:tri_ptr[t + 1]
+    slot_ptr: np.ndarray  # (n_tris * (n_bins + 1) + 1,)
     bins_mask: np.ndarray  # (n_tris,) bit b set when bin b of T_H is non-empty
-
-    in_hist: np.ndarray  # (p,) bool: angle <= max angle (other pairs only count for overlap)
 
     @classmethod
     def build(
@@ -72,35 +76,37 @@ class Histograms:
     ) -> Histograms:
         """Histograms of the pairs with angle <= `max_angle_rad`; pairs seen at larger angles
         stay in the pair list (for the image-overlap test) but in no histogram."""
-        in_hist = pairs.angle_rad <= max_angle_rad + 1e-9
-        b = bin_index(pairs.angle_rad, bin_width_rad, max_angle_rad)
         n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
-        key = np.where(in_hist, pairs.tri.astype(np.int64) * n_bins + b, n_tris * n_bins)
-        cam_ptr, cam_order = csr(pairs.cam, n_cams)
-        tri_ptr, tri_order = csr(pairs.tri, n_tris)
-        key_ptr, key_order = csr(key, n_tris * n_bins + 1)
-        key_ptr = key_ptr[:-1]
-        counts = np.diff(key_ptr).reshape(n_tris, n_bins)
-        bins_mask = ((counts > 0) * (1 << np.arange(n_bins))).sum(axis=1)
-        return cls(
-            pairs,
-            b,
-            n_bins,
-            n_cams,
-            n_tris,
-            cam_ptr,
-            cam_order,
-            tri_ptr,
-            tri_order,
-            key_ptr,
-            key_order,
-            bins_mask,
-            in_hist,
+        in_hist = pairs.angle_rad <= max_angle_rad + 1e-6
+        b = np.where(in_hist, bin_index(pairs.angle_rad, bin_width_rad, max_angle_rad), n_bins)
+        slot = pairs.tri.astype(np.int64) * (n_bins + 1) + b
+        slot_ptr, order = csr(slot, n_tris * (n_bins + 1))
+        sorted_pairs = Pairs(
+            *(np.ascontiguousarray(getattr(pairs, f)[order])
+              for f in ("cam", "tri", "angle_rad", "u_px", "v_px", "depth_m")),
+            n_tested=pairs.n_tested,
         )
+        if np.all(pairs.cam[1:] >= pairs.cam[:-1]):  # visibility emits pairs by camera
+            cam_ptr = np.zeros(n_cams + 1, dtype=np.int64)
+            np.cumsum(np.bincount(pairs.cam, minlength=n_cams), out=cam_ptr[1:])
+            cam_order = np.empty(len(order), dtype=np.int64)
+            cam_order[order] = np.arange(len(order))
+        else:
+            cam_ptr, cam_order = csr(sorted_pairs.cam, n_cams)
+        tri_ptr = slot_ptr[:: n_bins + 1]
+        counts = np.diff(slot_ptr).reshape(n_tris, n_bins + 1)[:, :n_bins]
+        bins_mask = ((counts > 0) * (1 << np.arange(n_bins))).sum(axis=1)
+        return cls(sorted_pairs, b[order].astype(np.int8), in_hist[order], n_bins, n_cams, n_tris,
+                   cam_ptr, cam_order, tri_ptr, slot_ptr, bins_mask)
 
-    def key(self, pair_idx: np.ndarray) -> np.ndarray:
-        return self.pairs.tri[pair_idx].astype(np.int64) * self.n_bins + self.bin[pair_idx]
+    def slot(self, pair_idx: np.ndarray) -> np.ndarray:
+        """(k,) the (triangle, bin) slot of pairs."""
+        return self.pairs.tri[pair_idx].astype(np.int64) * (self.n_bins + 1) + self.bin[pair_idx]
 
     def bin_counts(self) -> np.ndarray:
         """(n_tris, n_bins) cameras per bin."""
-        return np.diff(self.key_ptr).reshape(self.n_tris, self.n_bins)
+        return np.diff(self.slot_ptr).reshape(self.n_tris, self.n_bins + 1)[:, : self.n_bins]
+
+    def cam_pairs(self, c: int) -> np.ndarray:
+        """Positions of the pairs of camera c."""
+        return self.cam_order[self.cam_ptr[c] : self.cam_ptr[c + 1]]

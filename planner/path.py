@@ -12,7 +12,10 @@ Legs: the complete graph on the nodes, minus the legs that `LegChecker` finds un
 pair is routed along the shortest safe path (Dijkstra) through a graph made of the other nodes
 plus "climb-over" nodes: above each node at z_over = mesh top + margin + over_clearance_m,
 joined to it by a vertical leg when that is safe; all climb-over nodes see each other (nothing
-is above z_over). The routed pair then costs the path's segment costs plus its internal turns.
+is above z_over). For small sets (<= RING_MAX_VIEWPOINTS, e.g. re-fly missions) also "ring"
+nodes around the building (footprint hull grown by margin + over_clearance_m, one or two
+heights), joined by the safe legs among them and to the nodes, so a detour can go around
+instead of over. The routed pair then costs the path's segment costs plus its internal turns.
 Pairs with no safe path at all are a `PlanningError`.
 
 Tour: the paper's greedy (start at the lowest viewpoint, always take the cheapest safe direct
@@ -43,6 +46,11 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 _UP = np.array([0.0, 0.0, 1.0])
+RING_MAX_VIEWPOINTS = 60
+"""Detour rings around the footprint are added for sets of at most this many viewpoints
+(larger sets route through their own viewpoints)."""
+RING_POINTS = 16
+"""About this many points per detour ring."""
 
 
 @dataclass(frozen=True)
@@ -215,10 +223,18 @@ class LegGraph:
                 np.linalg.norm(self.nodes[k[a], :2] - self.nodes[k[b], :2], axis=1),
             ]
         )
+        ring = self._ring_points() if n - 1 <= RING_MAX_VIEWPOINTS else np.zeros((0, 3))
+        if len(ring):
+            r_rows, r_cols, r_vals = self._ring_edges(ring, n)
+            rows = np.concatenate([rows, r_rows])
+            cols = np.concatenate([cols, r_cols])
+            vals = np.concatenate([vals, r_vals])
+        self.n_ring = len(ring)
+        size = 2 * n + len(ring)
         vals = np.maximum(vals, 1e-9)  # csgraph drops explicit zeros
-        graph = coo_matrix((vals, (rows, cols)), shape=(2 * n, 2 * n)).tocsr()
+        graph = coo_matrix((vals, (rows, cols)), shape=(size, size)).tocsr()
         dist, pred = dijkstra(graph, directed=False, indices=np.arange(n), return_predecessors=True)
-        self.all_points = np.vstack([self.nodes, over])
+        self.all_points = np.vstack([self.nodes, over, ring])
         self.cost = np.where(self.safe, direct_cost, dist[:, :n])
         np.fill_diagonal(self.cost, 0.0)
         self.direct = self.safe.copy()
@@ -266,6 +282,57 @@ class LegGraph:
             self.t_pairs_s,
             self.t_graph_s,
         )
+
+    def _ring_points(self) -> np.ndarray:
+        """(R, 3) detour points around the building: the footprint's convex hull grown by
+        margin + over_clearance, about RING_POINTS per ring, at the 20% and 80% quantiles of
+        the node heights (one ring when they are close)."""
+        from pnd_fly.planner.collision import footprint_polygon, offset_polygon_boundary
+
+        checker = self.checker
+        poly = footprint_polygon(checker.mesh)
+        r = checker.margin_m + self.params.over_clearance_m
+        perimeter = float(np.linalg.norm(np.roll(poly, -1, axis=0) - poly, axis=1).sum())
+        pts = offset_polygon_boundary(poly, r, spacing=0.25)
+        if len(pts) < 3:
+            return np.zeros((0, 3))
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        step = (perimeter + 2 * math.pi * r) / RING_POINTS
+        pick = np.searchsorted(arc, np.arange(0.0, arc[-1], step))
+        xy = pts[np.unique(np.clip(pick, 0, len(pts) - 1))]
+        levels = np.quantile(self.nodes[:, 2], [0.2, 0.8])
+        levels = np.clip(levels, checker.min_z_m, self.z_over_m)
+        if levels[1] - levels[0] < 2.0:
+            levels = levels[:1]
+        return np.vstack([np.c_[xy, np.full(len(xy), z)] for z in levels])
+
+    def _ring_edges(self, ring: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Safe edges node-ring and ring-ring (same level, or same xy one level up), as graph
+        (rows, cols, costs); ring point k is graph vertex 2n + k."""
+        checker = self.checker
+        w = self.params.alt_weight
+        clear_nodes = checker.clearance_m(self.nodes)
+        clear_ring = checker.clearance_m(ring)
+        ni = np.repeat(np.arange(n), len(ring))
+        rk = np.tile(np.arange(len(ring)), n)
+        a_pts = self.nodes[ni]
+        b_pts = ring[rk]
+        same_level = np.abs(ring[:, None, 2] - ring[None, :, 2]) < 1e-9
+        same_xy = np.linalg.norm(ring[:, None, :2] - ring[None, :, :2], axis=2) < 1e-9
+        ra, rb = np.nonzero(np.triu(same_level | same_xy, 1))
+        safe = checker.check_legs(
+            np.vstack([a_pts, ring[ra]]),
+            np.vstack([b_pts, ring[rb]]),
+            np.concatenate([clear_nodes[ni], clear_ring[ra]]),
+            np.concatenate([clear_ring[rk], clear_ring[rb]]),
+        ).safe
+        src = np.concatenate([ni, 2 * n + ra])
+        dst = np.concatenate([2 * n + rk, 2 * n + rb])
+        pa = np.vstack([a_pts, ring[ra]])
+        pb = np.vstack([b_pts, ring[rb]])
+        d = pb - pa
+        cost = np.linalg.norm(d, axis=1) + w * np.abs(d[:, 2])
+        return src[safe], dst[safe], cost[safe]
 
     def route_points(self, i: int, j: int) -> np.ndarray:
         """(k, 3) local m: the points flown from node i to node j, both included."""
@@ -609,6 +676,7 @@ def plan_tour(
         "blocked_pairs": graph.n_blocked,
         "check_stages": dict(checker.stats),
         "climb_over_z_m": round(graph.z_over_m, 3),
+        "ring_points": graph.n_ring,
         "tour_legs": len(legs),
         "tour_detour_legs": detours,
         "greedy_detour_legs": sum(1 for i, j in greedy_legs if not graph.direct[i, j]),

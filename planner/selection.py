@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, gather, ranges
+from pnd_fly.planner.clustering import Histograms, ranges
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
@@ -68,23 +68,22 @@ def monte_carlo_threshold(
 ) -> np.ndarray:
     """(n_tris,) phi(Tc) = mean over `trials` draws of Phi(Tc, one random camera per non-empty
     bin) (Eq. 2); two distinct cameras for single-bin triangles; inf where impossible."""
-    counts = h.bin_counts().reshape(-1)  # per key
-    keys = np.flatnonzero(counts > 0)
-    tri_of_key = keys // h.n_bins
+    counts = h.bin_counts()  # (n_tris, n_bins)
+    tri_of_key, bin_of_key = np.nonzero(counts > 0)
+    start = h.slot_ptr[tri_of_key * (h.n_bins + 1) + bin_of_key]
+    count = counts[tri_of_key, bin_of_key]
     nonempty = np.bincount(tri_of_key, minlength=h.n_tris)
-    single = nonempty == 1
-    extra_keys = keys[single[tri_of_key] & (counts[keys] >= 2)]
+    extra = np.flatnonzero((nonempty[tri_of_key] == 1) & (count >= 2))
     total = np.zeros(h.n_tris)
     for _ in range(trials):
-        first = rng.integers(0, counts[keys])
-        pick = [h.key_order[h.key_ptr[keys] + first]]
+        first = rng.integers(0, count)
+        pick = [start + first]
         groups = [tri_of_key]
-        if len(extra_keys):
-            c = counts[extra_keys]
-            f0 = first[np.searchsorted(keys, extra_keys)]
-            second = (f0 + 1 + rng.integers(0, c - 1)) % c
-            pick.append(h.key_order[h.key_ptr[extra_keys] + second])
-            groups.append(extra_keys // h.n_bins)
+        if len(extra):
+            c = count[extra]
+            second = (first[extra] + 1 + rng.integers(0, c - 1)) % c
+            pick.append(start[extra] + second)
+            groups.append(tri_of_key[extra])
         idx = np.concatenate(pick)
         a0, a1 = _jacobian_rows(h, idx, R, camera)
         info = information_sum(a0, a1, np.concatenate(groups), h.n_tris, sigma_px)
@@ -111,8 +110,7 @@ def select_views(
     rng = np.random.default_rng(seed)
     p = h.pairs
     n_cams, n_tris = h.n_cams, h.n_tris
-    cam = p.cam.astype(np.int64)
-    tri = p.tri.astype(np.int64)
+    cam, tri = p.cam, p.tri
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
     seen_by = np.bincount(tri[h.in_hist], minlength=n_tris)
     reconstructable = seen_by >= 2
@@ -143,13 +141,10 @@ def select_views(
 
     def occupied(cams: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """(n_cams,) number of distinct image cells among the pairs (cams, cells)."""
-        hits = np.bincount(cams * n_cells + cells, minlength=n_cams * n_cells)
+        hits = np.bincount(cams.astype(np.int64) * n_cells + cells, minlength=n_cams * n_cells)
         return np.count_nonzero(hits.reshape(n_cams, n_cells), axis=1)
 
     cells_seen = np.maximum(occupied(cam, cell), 1)
-    # Pair attributes in triangle order, so gathering the pairs of a set of triangles reads
-    # contiguous runs.
-    cam_t, tri_t, cell_t = cam[h.tri_order], tri[h.tri_order], cell[h.tri_order]
 
     selected: list[int] = []
     overlaps: list[float] = []
@@ -172,12 +167,12 @@ def select_views(
         overlaps.append(float(best_overlap[c]) if selected else 1.0)
         selected.append(c)
         chosen[c] = True
-        own_all = h.cam_order[h.cam_ptr[c] : h.cam_ptr[c + 1]]
+        own_all = h.cam_pairs(c)
         own = own_all[h.in_hist[own_all]]
         t_own = tri[own]
         # Histogram update: in every T_H containing c, remove all cameras of c's bin.
         open_ = done[t_own] == 0
-        deactivate(gather(h.key_ptr, h.key_order, h.key(own[open_])))
+        deactivate(ranges(h.slot_ptr, h.slot(own[open_])))
         covered[t_own] |= 1 << h.bin[own]
         a0, a1 = _jacobian_rows(h, own, R, camera)
         info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)
@@ -191,7 +186,7 @@ def select_views(
         done[t_open[cond1]] = 1
         newly = t_open[cond1 | cond2]
         if len(newly):
-            deactivate(gather(h.tri_ptr, h.tri_order, newly))
+            deactivate(ranges(h.tri_ptr, newly))
         support[c] = 0
         # Overlap of every other candidate with c, over the triangle centres both see.
         t_all = tri[own_all]
@@ -199,9 +194,9 @@ def select_views(
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_overlap <= overlap_threshold)
         shared = ranges(h.tri_ptr, t_all)  # positions in triangle order
-        shared = shared[open_cam[cam_t[shared]]]
-        sc, st = cam_t[shared], tri_t[shared]
-        in_other = occupied(sc, cell_t[shared]) / cells_seen
+        shared = shared[open_cam[cam[shared]]]
+        sc, st = cam[shared], tri[shared]
+        in_other = occupied(sc, cell[shared]) / cells_seen
         in_new = occupied(sc, cell_in_new[st]) / cells_seen[c]
         ov = np.minimum(in_other, in_new)
         ov[np.bincount(sc, minlength=n_cams) < min_shared] = 0.0

@@ -81,6 +81,72 @@ class Pairs:
         return len(self.cam)
 
 
+@dataclass(frozen=True)
+class Blocks:
+    """Triangles grouped into spatial blocks of similar normal, for conservative culling.
+
+    `order` lists the triangles block by block: block b holds order[ptr[b]:ptr[b + 1]].
+    """
+
+    order: np.ndarray  # (n,)
+    ptr: np.ndarray  # (nb + 1,)
+    centre: np.ndarray  # (nb, 3) mean of the triangle centres
+    radius: np.ndarray  # (nb,) max distance of a centre from `centre`
+    axis: np.ndarray  # (nb, 3) unit mean normal
+    spread_rad: np.ndarray  # (nb,) max angle between a normal and `axis`
+
+    @classmethod
+    def build(cls, centres: np.ndarray, normals: np.ndarray, size_m: float) -> Blocks:
+        cell = np.floor(centres / size_m).astype(np.int64)
+        cell -= cell.min(axis=0)
+        dims = cell.max(axis=0) + 1
+        dominant = np.argmax(np.abs(normals), axis=1)
+        sign = normals[np.arange(len(normals)), dominant] > 0
+        normal_class = 2 * dominant + sign
+        key = ((cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]) * 6 + normal_class
+        _, block = np.unique(key, return_inverse=True)
+        nb = int(block.max()) + 1
+        order = np.argsort(block, kind="stable")
+        ptr = np.zeros(nb + 1, dtype=np.int64)
+        np.cumsum(np.bincount(block, minlength=nb), out=ptr[1:])
+        count = np.diff(ptr)[:, None]
+        centre = np.stack([np.bincount(block, centres[:, k], nb) for k in range(3)], 1) / count
+        radius = np.zeros(nb)
+        np.maximum.at(radius, block, np.linalg.norm(centres - centre[block], axis=1))
+        axis = np.stack([np.bincount(block, normals[:, k], nb) for k in range(3)], 1)
+        axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
+        cos = np.clip(np.einsum("ij,ij->i", normals, axis[block]), -1.0, 1.0)
+        spread = np.zeros(nb)
+        np.maximum.at(spread, block, np.arccos(cos))
+        return cls(order, ptr, centre, radius, axis, spread)
+
+    def candidates(
+        self, C: np.ndarray, R: np.ndarray, camera: Camera, max_angle_rad: float, max_depth_m: float
+    ) -> np.ndarray:
+        """(nb,) bool: blocks that may hold a triangle one of the cameras (C (c, 3), R (c, 3, 3))
+        sees. Conservative: a block rejected here holds no visible triangle."""
+        rel = self.centre[None, :, :] - C[:, None, :]  # (c, nb, 3)
+        dist = np.linalg.norm(rel, axis=2)
+        rho = self.radius[None, :]
+        # Angle between the block's normals and the rays to the camera can reach the limit?
+        cos_a = -np.einsum("cbi,bi->cb", rel, self.axis) / np.maximum(dist, 1e-9)
+        slack = self.spread_rad[None, :] + np.arcsin(np.clip(rho / np.maximum(dist, 1e-9), 0, 1))
+        ok = (dist <= rho) | (np.arccos(np.clip(cos_a, -1, 1)) <= max_angle_rad + slack)
+        # The bounding sphere meets the view frustum (4 side planes, in front, within depth)?
+        Xc = np.einsum("cbi,cij->cbj", rel, R)
+        ok &= Xc[..., 2] > -rho
+        half_diag = np.hypot(camera.width_px, camera.height_px) / (2 * min(camera.fx_px, camera.fy_px))
+        ok &= (dist - rho) * np.cos(np.arctan(half_diag)) <= max_depth_m
+        for ax, f, c0, size in ((0, camera.fx_px, camera.cx_px, camera.width_px), (1, camera.fy_px, camera.cy_px, camera.height_px)):
+            for lo, edge in ((True, 0.0), (False, float(size))):
+                # plane through the camera centre and the image edge u = edge (or v = edge)
+                nrm = np.array([f, -(edge - c0)]) * (1 if lo else -1)
+                nrm = nrm / np.linalg.norm(nrm)
+                signed = nrm[0] * Xc[..., ax] + nrm[1] * Xc[..., 2]
+                ok &= signed >= -rho
+        return ok.any(axis=0)
+
+
 def visible_pairs(
     mesh: trimesh.Trimesh,
     centres: np.ndarray,
@@ -93,11 +159,18 @@ def visible_pairs(
     chunk: int = 128,
     progress: Callable[[int], None] | None = None,
     intersector=None,
+    block_m: float = 3.0,
 ) -> Pairs:
     """All (camera, triangle) pairs where camera k sees centre t: it projects inside the
     image, lies in front of the camera, the angle between the triangle normal and the ray to the
     camera is <= `max_angle_rad`, the GSD (depth / fx) is <= `max_gsd_m`, and the segment is
-    unoccluded by `mesh`.
+    unoccluded by `mesh`. Pairs come out sorted by camera.
+
+    Cameras are processed in chunks; for each chunk, blocks of triangles (`Blocks`, `block_m`
+    across) that no camera of the chunk can see are culled conservatively, the remaining
+    (camera x triangle) block is tested densely with BLAS products, and the survivors are ray
+    cast. Spatially coherent camera order (nearby cameras in one chunk) makes culling effective,
+    so the cost grows about linearly with the scene.
 
     centres, normals: (n, 3) triangle centres and unit outward normals (local).
     positions: (k, 3); R_world_from_cam: (k, 3, 3).
@@ -108,20 +181,29 @@ def visible_pairs(
     Rs = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
     cos_max = np.cos(max_angle_rad)
     max_depth = max_gsd_m * camera.fx_px
-    tn = np.einsum("ij,ij->i", centres, normals)
-    cc2 = np.einsum("ij,ij->i", centres, centres)
+    blocks = Blocks.build(centres, normals, block_m)
     parts: list[tuple[np.ndarray, ...]] = []
     n_rays = 0
     intersector = intersector or embree_intersector(mesh)
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
     half_w, half_h = 0.5 * camera.width_px, 0.5 * camera.height_px
-    # Dense (c, n) tests in float32, built from BLAS products only.
-    T32, N32 = centres.T.astype(np.float32), normals.T.astype(np.float32)
-    tn32, cc32 = tn.astype(np.float32), cc2.astype(np.float32)
     for start in range(0, len(positions), chunk):
         C = positions[start : start + chunk]
         R = Rs[start : start + chunk]
         c = len(C)
+        live = np.flatnonzero(blocks.candidates(C, R, camera, max_angle_rad, max_depth))
+        sub = blocks.order[np.concatenate([np.arange(blocks.ptr[b], blocks.ptr[b + 1]) for b in live])] if len(live) else np.zeros(0, dtype=np.int64)
+        if len(sub) == 0:
+            if progress:
+                progress(c)
+            continue
+        sub = np.sort(sub)
+        T = centres[sub]
+        N = normals[sub]
+        # Dense (c, m) tests in float32, built from BLAS products only.
+        T32, N32 = T.T.astype(np.float32), N.T.astype(np.float32)
+        tn32 = np.einsum("ij,ij->i", T, N).astype(np.float32)
+        cc32 = np.einsum("ij,ij->i", T, T).astype(np.float32)
         C32 = C.astype(np.float32)
         along = C32 @ N32 - tn32[None, :]
         dist2 = np.einsum("ij,ij->i", C32, C32)[:, None] + cc32[None, :] - 2.0 * (C32 @ T32)
@@ -134,11 +216,12 @@ def visible_pairs(
         ok &= (z > 0) & (z <= max_depth)
         ok &= np.abs(fx * x + (cx - half_w) * z) < half_w * z
         ok &= np.abs(fy * y + (cy - half_h) * z) < half_h * z
-        ci, ti = np.nonzero(ok)
-        zz = z[ci, ti]
-        u = fx * x[ci, ti] / zz + cx
-        v = fy * y[ci, ti] / zz + cy
-        cos = along[ci, ti] / np.sqrt(np.maximum(dist2[ci, ti], 1e-12))
+        ci, si = np.nonzero(ok)
+        ti = sub[si]
+        zz = z[ci, si]
+        u = fx * x[ci, si] / zz + cx
+        v = fy * y[ci, si] / zz + cy
+        cos = along[ci, si] / np.sqrt(np.maximum(dist2[ci, si], 1e-12))
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
         n_rays += len(ci)
         clear = segment_clear(mesh, centres[ti], normals[ti], C[ci], intersector)

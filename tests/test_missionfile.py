@@ -234,7 +234,18 @@ def test_cli_arguments() -> None:
     parser = argparse.ArgumentParser()
     mission_args.add_arguments(parser)
     args = parser.parse_args(
-        ["--launch", "1,2.5", "--speed", "4", "--endurance-min", "12", "--reserve", "0.3", "--turn-weight", "0"]
+        [
+            "--launch",
+            "1,2.5",
+            "--speed",
+            "4",
+            "--endurance-min",
+            "12",
+            "--reserve",
+            "0.3",
+            "--turn-weight",
+            "0",
+        ]
     )
     params = mission_args.params_from_args(args)
     assert params.cruise_speed_m_s == 4.0 and params.endurance_s == 720.0
@@ -245,7 +256,12 @@ def test_cli_arguments() -> None:
     assert mission_args.launch_from_args(args) == (None, (47.07, 15.44))
     assert mission_args.params_from_args(args).improve is False
     assert mission_args.params_from_args(parser.parse_args([])) == PathParams()
-    for bad in (["--launch", "1"], ["--launch", "a,b"], ["--launch-latlon", "95,10"], ["--launch", "1,2", "--launch-latlon", "1,2"]):
+    for bad in (
+        ["--launch", "1"],
+        ["--launch", "a,b"],
+        ["--launch-latlon", "95,10"],
+        ["--launch", "1,2", "--launch-latlon", "1,2"],
+    ):
         with pytest.raises(SystemExit):
             parser.parse_args(bad)
     with pytest.raises(InputError, match="reserve"):

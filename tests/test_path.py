@@ -111,9 +111,24 @@ def test_straight_leg_through_building_is_detoured(tmp_path: Path) -> None:
     s = mission.sorties[0]
     assert sorted(s.viewpoint_ids) == [100, 101]
     assert len(s.path_local_m) > 6  # launch, T, 2 viewpoints, T, launch + detour points
-    assert s.path_local_m[:, 2].max() >= 8.0 + MARGIN  # over the roof
+    assert s.path_local_m[2:-2, 2].max() < 8.0  # around the building, not over it
     assert_path_clear(mission, mesh)
     assert mission.summary["min_leg_clearance_m"] >= MARGIN
+
+
+def test_long_wall_is_climbed_over(tmp_path: Path) -> None:
+    """Around a 60 m wall is far longer than over it: the detour climbs over."""
+    wall = trimesh.creation.box(extents=(2.0, 60.0, 6.0))
+    wall.apply_translation((0.0, 0.0, 3.0))
+    pts = np.array([[-5.0, 0.0, 4.0], [5.0, 0.0, 4.0]])
+    mission = build_mission(
+        viewpoint_set(pts), wall, tmp_path, PathParams(), launch_local_m=np.array([-12.0, 0.0])
+    )
+    s = mission.sorties[0]
+    assert s.detour_legs >= 1
+    assert s.path_local_m[:, 2].max() >= 6.0 + MARGIN  # over the top
+    assert np.abs(s.path_local_m[:, 1]).max() < 1e-6  # straight over, not around
+    assert_path_clear(mission, wall)
 
 
 def test_ring_tour_is_clear_and_better_than_greedy(tmp_path: Path) -> None:
