@@ -14,7 +14,8 @@ import time
 import numpy as np
 import trimesh
 
-from pnd_fly.planner import candidates, examples, mesh as meshmod, visibility
+from pnd_fly.planner import candidates, examples, visibility
+from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import load_camera
 from pnd_fly.planner.pipeline import PlanParams, StageTimer, plan_viewpoints
 
@@ -37,7 +38,9 @@ def main() -> None:
     args = ap.parse_args()
     cam = load_camera("lx3")
     params = PlanParams(r=args.r)
-    print(f"camera {cam.name}, gsd {params.gsd_m} m, r {params.r}, l = {params.r * params.gsd_m:.2f} m")
+    print(
+        f"camera {cam.name}, gsd {params.gsd_m} m, r {params.r}, l = {params.r * params.gsd_m:.2f} m"
+    )
     for copies in (int(s) for s in args.sizes.split(",")):
         mesh, _ = meshmod.validate_mesh(scaled_scene(copies))
         timer = StageTimer()
@@ -47,8 +50,16 @@ def main() -> None:
         # The ray casts alone: the same rays the visibility stage casts, timed on their own.
         sub, _ = meshmod.subdivide(mesh, params.r * params.gsd_m)
         inter = visibility.embree_intersector(mesh)
-        c = candidates.place_candidates(mesh, sub, cam, cam.distance_for_gsd(params.gsd_m), params.margin_m,
-                                        0.0, params.min_height_m, smoothing_m=params.normal_smoothing_m)
+        c = candidates.place_candidates(
+            mesh,
+            sub,
+            cam,
+            cam.distance_for_gsd(params.gsd_m),
+            params.margin_m,
+            0.0,
+            params.min_height_m,
+            smoothing_m=params.normal_smoothing_m,
+        )
         rng = np.random.default_rng(0)
         n_rays = summary["rays_cast"]
         ci = rng.integers(0, len(c), n_rays)

@@ -1207,9 +1207,10 @@ class _Flight:
     # ------------------------------------------------------------------ control
 
     def _recent_text(self, seconds: float = 10.0) -> str:
+        """The vehicle's status texts of the last `seconds`, joined."""
         now = time.monotonic()
         texts = [t for ts, t in self.s.status_texts if now - ts <= seconds]
-        return texts[-1] if texts else ""
+        return "; ".join(dict.fromkeys(texts[-4:]))
 
     async def _wait(self, cond: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until `cond()` (re-checked on every state change), at most `timeout_s`."""
@@ -1230,6 +1231,7 @@ class _Flight:
         opts = self.opts
         last = ""
         for attempt in range(1, opts.start_attempts + 1):
+            t_attempt = time.monotonic()
             try:
                 if not self.s.armed:
                     await asyncio.wait_for(self.ex.action.arm(), timeout=10.0)

@@ -130,7 +130,9 @@ def place_candidates(
     # Spatially coherent order (by view direction class, then 6 m cells): nearby cameras with
     # similar views end up in one visibility chunk, which makes block culling effective.
     pos = centres[keep] + t[:, None] * normals[keep]
-    look_class = 2 * np.argmax(np.abs(normals[keep]), axis=1) + (normals[keep][np.arange(len(keep)), np.argmax(np.abs(normals[keep]), axis=1)] > 0)
+    look_class = 2 * np.argmax(np.abs(normals[keep]), axis=1) + (
+        normals[keep][np.arange(len(keep)), np.argmax(np.abs(normals[keep]), axis=1)] > 0
+    )
     cell = np.floor(pos / 6.0).astype(np.int64)
     spatial = np.lexsort((cell[:, 2], cell[:, 1], cell[:, 0], look_class))
     keep, t = keep[spatial], t[spatial]

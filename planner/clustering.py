@@ -82,22 +82,35 @@ class Histograms:
         slot = pairs.tri.astype(np.int64) * (n_bins + 1) + b
         slot_ptr, order = csr(slot, n_tris * (n_bins + 1))
         sorted_pairs = Pairs(
-            *(np.ascontiguousarray(getattr(pairs, f)[order])
-              for f in ("cam", "tri", "angle_rad", "u_px", "v_px", "depth_m")),
+            *(
+                np.ascontiguousarray(getattr(pairs, f)[order])
+                for f in ("cam", "tri", "angle_rad", "u_px", "v_px", "depth_m")
+            ),
             n_tested=pairs.n_tested,
         )
         if np.all(pairs.cam[1:] >= pairs.cam[:-1]):  # visibility emits pairs by camera
             cam_ptr = np.zeros(n_cams + 1, dtype=np.int64)
             np.cumsum(np.bincount(pairs.cam, minlength=n_cams), out=cam_ptr[1:])
-            cam_order = np.empty(len(order), dtype=np.int64)
-            cam_order[order] = np.arange(len(order))
+            cam_order = np.empty(len(order), dtype=np.int32 if len(order) < 2**31 else np.int64)
+            cam_order[order] = np.arange(len(order), dtype=cam_order.dtype)
         else:
             cam_ptr, cam_order = csr(sorted_pairs.cam, n_cams)
         tri_ptr = slot_ptr[:: n_bins + 1]
         counts = np.diff(slot_ptr).reshape(n_tris, n_bins + 1)[:, :n_bins]
         bins_mask = ((counts > 0) * (1 << np.arange(n_bins))).sum(axis=1)
-        return cls(sorted_pairs, b[order].astype(np.int8), in_hist[order], n_bins, n_cams, n_tris,
-                   cam_ptr, cam_order, tri_ptr, slot_ptr, bins_mask)
+        return cls(
+            sorted_pairs,
+            b[order].astype(np.int8),
+            in_hist[order],
+            n_bins,
+            n_cams,
+            n_tris,
+            cam_ptr,
+            cam_order,
+            tri_ptr,
+            slot_ptr,
+            bins_mask,
+        )
 
     def slot(self, pair_idx: np.ndarray) -> np.ndarray:
         """(k,) the (triangle, bin) slot of pairs."""

@@ -111,5 +111,6 @@ def write_examples(out_dir: str | Path) -> list[Path]:
     paths = []
     for name in EXAMPLES:
         data = example_mesh(name).export(file_type="ply")
+        assert isinstance(data, bytes)
         paths.append(write_bytes_atomic(out_dir / f"{name}.ply", data))
     return paths

@@ -131,7 +131,7 @@ def plan_viewpoints(
             Viewpoint(
                 i,
                 tuple(map(float, pos[i])),
-                tuple(map(tuple, R[i])),  # type: ignore[arg-type]
+                tuple(map(tuple, R[i])),
                 float(np.degrees(yaw[i])),
                 float(np.degrees(pitch[i])),
                 -1,
@@ -193,6 +193,8 @@ def plan_viewpoints(
         h = clustering.Histograms.build(
             pairs, len(c), n_tris, np.radians(params.bin_deg), np.radians(params.max_angle_deg)
         )
+        n_pairs, n_rays = len(pairs), pairs.n_tested
+        del pairs  # the histograms hold a sorted copy
     with timer.stage("selection"):
         sel = selection.select_views(
             h,
@@ -208,12 +210,12 @@ def plan_viewpoints(
             progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
         )
     k = sel.selected
-    support0 = np.bincount(pairs.cam[h.in_hist], minlength=len(c))
+    support0 = np.bincount(h.pairs.cam[h.in_hist], minlength=len(c))
     vps = [
         Viewpoint(
             id=i,
-            position_local_m=tuple(float(x) for x in c.positions[j]),  # type: ignore[arg-type]
-            R_world_from_cam=tuple(tuple(float(x) for x in row) for row in c.R_world_from_cam[j]),  # type: ignore[arg-type]
+            position_local_m=tuple(float(x) for x in c.positions[j]),
+            R_world_from_cam=tuple(tuple(float(x) for x in row) for row in c.R_world_from_cam[j]),
             yaw_deg=float(np.degrees(c.yaw_rad[j])),
             gimbal_pitch_deg=float(np.degrees(c.pitch_rad[j])),
             triangle=int(c.triangle[j]),
@@ -234,8 +236,8 @@ def plan_viewpoints(
         "feasible": len(c),
         "moved": c.n_moved,
         "dropped": c.dropped,
-        "visibility_pairs": len(pairs),
-        "rays_cast": pairs.n_tested + c.n_total,
+        "visibility_pairs": n_pairs,
+        "rays_cast": n_rays + c.n_total,
         "reconstructable_triangles": n_recable,
         "selected": len(k),
         "reconstructed_pct": round(
@@ -302,7 +304,7 @@ def plan_to_dir(
         if launch_local_m is not None
         else np.array([0.0, 0.0, float(mesh.vertices[:, 2].min())])
     )
-    vset = vset.with_georef(georef, tuple(np.resize(np.asarray(provisional, float), 3)))  # type: ignore[arg-type]
+    vset = vset.with_georef(georef, tuple(np.resize(np.asarray(provisional, float), 3)))
     mission = None
     if build_path:
         from pnd_fly.mission.build import build_mission
@@ -312,7 +314,7 @@ def plan_to_dir(
             mission = build_mission(
                 vset, mesh, out_dir, path_params or PathParams(), launch_local_m, launch_latlon
             )
-        vset = vset.with_georef(georef, tuple(float(v) for v in mission.launch_local_m))  # type: ignore[arg-type]
+        vset = vset.with_georef(georef, tuple(float(v) for v in mission.launch_local_m))
     summary["stage_seconds"] = timer.seconds
     summary["total_seconds"] = round(sum(timer.seconds.values()), 3)
     vset = replace(vset, summary=summary)

@@ -104,7 +104,7 @@ class Viewpoint:
                 yaw_deg=float(data["yaw_deg"]),
                 gimbal_pitch_deg=float(data["gimbal_pitch_deg"]),
                 triangle=int(data["triangle"]),
-                **kwargs,  # type: ignore[arg-type]
+                **kwargs,
             )
         except (TypeError, ValueError, IndexError) as exc:
             raise InputError(f"{what}: invalid value ({exc})", path) from None
@@ -167,8 +167,11 @@ class ViewpointSet:
             for i, v in enumerate(self.viewpoints)
         )
         return replace(
-            self, viewpoints=vps, georef=georef, launch_local_m=tuple(map(float, launch))
-        )  # type: ignore[arg-type]
+            self,
+            viewpoints=vps,
+            georef=georef,
+            launch_local_m=(float(launch[0]), float(launch[1]), float(launch[2])),
+        )
 
     def to_json(self, directory: Path) -> dict[str, Any]:
         try:

@@ -51,7 +51,11 @@ def first_hit_distance(
 
 
 def segment_clear(
-    mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, targets: np.ndarray, intersector=None
+    mesh: trimesh.Trimesh,
+    points: np.ndarray,
+    normals: np.ndarray,
+    targets: np.ndarray,
+    intersector=None,
 ) -> np.ndarray:
     """(n,) True where the segment from surface point `points` (lifted along its `normals`)
     to `targets` crosses no part of the mesh."""
@@ -113,7 +117,7 @@ class Blocks:
         centre = np.stack([np.bincount(block, centres[:, k], nb) for k in range(3)], 1) / count
         radius = np.zeros(nb)
         np.maximum.at(radius, block, np.linalg.norm(centres - centre[block], axis=1))
-        axis = np.stack([np.bincount(block, normals[:, k], nb) for k in range(3)], 1)
+        axis = np.stack([np.bincount(block, normals[:, k], nb) for k in range(3)], 1).astype(float)
         axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
         cos = np.clip(np.einsum("ij,ij->i", normals, axis[block]), -1.0, 1.0)
         spread = np.zeros(nb)
@@ -135,9 +139,14 @@ class Blocks:
         # The bounding sphere meets the view frustum (4 side planes, in front, within depth)?
         Xc = np.einsum("cbi,cij->cbj", rel, R)
         ok &= Xc[..., 2] > -rho
-        half_diag = np.hypot(camera.width_px, camera.height_px) / (2 * min(camera.fx_px, camera.fy_px))
+        half_diag = np.hypot(camera.width_px, camera.height_px) / (
+            2 * min(camera.fx_px, camera.fy_px)
+        )
         ok &= (dist - rho) * np.cos(np.arctan(half_diag)) <= max_depth_m
-        for ax, f, c0, size in ((0, camera.fx_px, camera.cx_px, camera.width_px), (1, camera.fy_px, camera.cy_px, camera.height_px)):
+        for ax, f, c0, size in (
+            (0, camera.fx_px, camera.cx_px, camera.width_px),
+            (1, camera.fy_px, camera.cy_px, camera.height_px),
+        ):
             for lo, edge in ((True, 0.0), (False, float(size))):
                 # plane through the camera centre and the image edge u = edge (or v = edge)
                 nrm = np.array([f, -(edge - c0)]) * (1 if lo else -1)
@@ -192,7 +201,13 @@ def visible_pairs(
         R = Rs[start : start + chunk]
         c = len(C)
         live = np.flatnonzero(blocks.candidates(C, R, camera, max_angle_rad, max_depth))
-        sub = blocks.order[np.concatenate([np.arange(blocks.ptr[b], blocks.ptr[b + 1]) for b in live])] if len(live) else np.zeros(0, dtype=np.int64)
+        sub = (
+            blocks.order[
+                np.concatenate([np.arange(blocks.ptr[b], blocks.ptr[b + 1]) for b in live])
+            ]
+            if len(live)
+            else np.zeros(0, dtype=np.int64)
+        )
         if len(sub) == 0:
             if progress:
                 progress(c)
@@ -225,10 +240,16 @@ def visible_pairs(
         angle = np.arccos(np.clip(cos, -1.0, 1.0))
         n_rays += len(ci)
         clear = segment_clear(mesh, centres[ti], normals[ti], C[ci], intersector)
-        parts.append((
-            (ci[clear] + start).astype(np.int32), ti[clear].astype(np.int32), angle[clear],
-            u[clear].astype(np.float32), v[clear].astype(np.float32), zz[clear].astype(np.float32),
-        ))
+        parts.append(
+            (
+                (ci[clear] + start).astype(np.int32),
+                ti[clear].astype(np.int32),
+                angle[clear],
+                u[clear].astype(np.float32),
+                v[clear].astype(np.float32),
+                zz[clear].astype(np.float32),
+            )
+        )
         if progress:
             progress(c)
     if not parts:

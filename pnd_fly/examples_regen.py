@@ -15,9 +15,13 @@ from pnd_fly.planner.pipeline import PlanParams, plan_to_dir
 
 def main(out: str = "missions") -> None:
     for mesh_path in write_examples("examples"):
-        vset, mission = plan_to_dir(mesh_path, Path(out) / mesh_path.stem, load_camera("lx3"), PlanParams(r=100.0))
+        vset, mission = plan_to_dir(
+            mesh_path, Path(out) / mesh_path.stem, load_camera("lx3"), PlanParams(r=100.0)
+        )
         n = 0 if mission is None else len(mission.sorties)
-        print(f"{mesh_path.stem}: {len(vset.viewpoints)} viewpoints, {n} sorties -> {Path(out) / mesh_path.stem}")
+        print(
+            f"{mesh_path.stem}: {len(vset.viewpoints)} viewpoints, {n} sorties -> {Path(out) / mesh_path.stem}"
+        )
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from pnd_fly.mission.preflight import PreflightLimits
 from pnd_fly.sim import SimConfig, SimThread, start_sim_thread
 
 sys.path.insert(0, str(Path(__file__).parent))
-from executor_missions import home_of, write_circle_mission  # noqa: E402
+from executor_missions import home_of, write_circle_mission
 
 SPEED = 20.0
 OPTS = ExecuteOptions(source="builtin-sim", fsync=False, flight_timeout_s=60.0)

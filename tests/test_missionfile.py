@@ -268,3 +268,31 @@ def test_cli_arguments() -> None:
         mission_args.params_from_args(parser.parse_args(["--reserve", "1.5"]))
     with pytest.raises(InputError, match="cruise_speed_m_s"):
         mission_args.params_from_args(parser.parse_args(["--speed", "0"]))
+
+
+def test_no_georef_uses_example_and_stale_plans_go(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from dataclasses import replace
+
+    from pnd_fly.georef import EXAMPLE
+
+    mesh = trimesh.creation.box(extents=(20.0, 12.0, 8.0))
+    mesh.apply_translation((0.0, 0.0, 4.0))
+    th = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+    pts = np.c_[17.0 * np.cos(th), 13.0 * np.sin(th), np.full(8, 5.0)]
+    vs = ViewpointSet(
+        camera=load_camera("lx3"),
+        parameters={"margin_m": 3.0, "min_height_m": 2.0},
+        summary={},
+        mesh_file=Path("mesh.ply"),
+        viewpoints=tuple(_viewpoint(k, p) for k, p in enumerate(pts)),
+    )
+    (tmp_path / "sortie_07.plan").write_text("{}")
+    with caplog.at_level("WARNING"):
+        mission = build_mission(replace(vs, georef=None), mesh, tmp_path, PathParams())
+    assert "example georef" in caplog.text
+    assert mission.georef == EXAMPLE
+    assert not (tmp_path / "sortie_07.plan").exists()
+    assert (tmp_path / "sortie_01.plan").exists()
+    assert Mission.load(tmp_path).georef == EXAMPLE

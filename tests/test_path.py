@@ -12,10 +12,10 @@ import trimesh
 
 from pnd_fly.errors import InputError, PlanningError
 from pnd_fly.georef import Georef
-from pnd_fly.mission.build import build_mission, distance_to_polygon, footprint_polygon
+from pnd_fly.mission.build import build_mission
 from pnd_fly.mission.missionfile import Mission
 from pnd_fly.planner.camera import load_camera
-from pnd_fly.planner.collision import LegChecker
+from pnd_fly.planner.collision import LegChecker, distance_to_polygon, footprint_polygon
 from pnd_fly.planner.path import (
     PathParams,
     greedy_tour,
