@@ -28,10 +28,10 @@ import math
 import signal
 import sys
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -50,6 +50,7 @@ if TYPE_CHECKING:
     from pnd_fly.georef import Georef
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 CMD_NAV_WAYPOINT = 16
 CMD_NAV_RETURN_TO_LAUNCH = 20
@@ -91,7 +92,14 @@ MAV_MISSION_RESULT = {
 GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
 MAV_AUTOPILOT_INVALID = 8
 MAV_MODE_FLAG_SAFETY_ARMED = 128
-NOT_AUTOPILOT_TYPES = (6, 18, 26, 27, 30, 31)  # GCS, onboard controller, gimbal, ADSB, camera, charging
+NOT_AUTOPILOT_TYPES = (
+    6,
+    18,
+    26,
+    27,
+    30,
+    31,
+)  # GCS, onboard controller, gimbal, ADSB, camera, charging
 
 
 # ----------------------------------------------------------------------------- the plan
@@ -225,6 +233,7 @@ class FlightPlan:
     margin_m: float | None = None
     plan_file: str | None = None
     resume_of: str | None = None  # the log a resumed flight continues
+    direct_trigger: bool = False  # start in fallback mode (the camera is known not to report)
 
     @property
     def ids(self) -> tuple[int, ...]:
@@ -389,6 +398,7 @@ class ExecuteOptions:
     limits: PreflightLimits = field(default_factory=PreflightLimits)
     preflight_timeout_s: float = 30.0
     capture_timeout_s: float = 3.0
+    capture_match_radius_m: float = 5.0  # a capture further from every viewpoint matches none
     fallback_trigger: bool = True
     telemetry_hz: float = 10.0
     truth_hz: float = 10.0
@@ -538,6 +548,7 @@ class Executor:
         self.mission_raw = MissionRawAsync(system)
         self.action = ActionAsync(system)
         self.direct = MavlinkDirectAsync(system)
+        self.camera_silent = False  # a flight found the camera never reports: trigger directly
 
     @classmethod
     async def open(
@@ -735,7 +746,12 @@ class Executor:
                     estimate=estimate,
                 )
             flight = _Flight(self, plan, writer, vstatus)
+            if flight.fallback:
+                writer.event(
+                    "fallback_trigger", "the camera is known not to report: triggering directly"
+                )
             status = await flight.run()
+            self.camera_silent = flight.fallback
             captured = tuple(v for v in plan.ids if v in flight.captured)
             remaining = tuple(v for v in plan.ids if v not in flight.captured)
             writer.write(
@@ -786,7 +802,7 @@ class _Flight:
         self.missing: set[int] = set()
         self.capture_reports = 0
         self.image_indices: set[int] = set()
-        self.fallback = False
+        self.fallback = plan.direct_trigger or ex.camera_silent
         self.flight_time_s = 0.0
         self.t_armed: float | None = None
         self.mission_started = False
@@ -797,6 +813,8 @@ class _Flight:
         self.final_seq = len(plan.items) - 1
         self.link_lost_at: float | None = None
         self.max_seq = -1  # highest mission item seen current while flying
+        self.link_gaps = 0
+        self.silent_since = math.nan  # monotonic time of the last message before a gap
         self.we_commanded: str | None = None  # a mode change we asked for (hold/rtl/land)
         self.progress: Any = None
 
@@ -874,12 +892,21 @@ class _Flight:
         now = time.monotonic()
         if not connected:
             self.link_lost_at = now
-            self.w.event("link_lost", "no heartbeat from the vehicle: waiting for the link")
+            self.link_gaps += 1
+            self.silent_since = (
+                min(now, self.s.t_position) if math.isfinite(self.s.t_position) else now
+            )
+            since = self.w.t_s() - (now - self.silent_since)
+            self.w.event(
+                "link_lost",
+                "no heartbeat from the vehicle: waiting for the link",
+                since_t_s=round(since, 3),
+            )
             log.warning(
                 "link to the vehicle lost; waiting (up to %.0f s)", self.opts.link_loss_timeout_s
             )
         else:
-            gap = now - self.link_lost_at if self.link_lost_at is not None else math.nan
+            gap = now - self.silent_since
             self.link_lost_at = None
             self.w.event(
                 "link_restored", f"link restored after {gap:.1f} s", gap_s=_num(round(gap, 3))
@@ -902,7 +929,10 @@ class _Flight:
         elif name == "HEARTBEAT":
             f = json.loads(msg.fields_json)
             # only the autopilot's heartbeat says armed (a camera's says "disarmed")
-            if int(f.get("autopilot", 0)) != MAV_AUTOPILOT_INVALID and int(f.get("type", 0)) not in NOT_AUTOPILOT_TYPES:
+            if (
+                int(f.get("autopilot", 0)) != MAV_AUTOPILOT_INVALID
+                and int(f.get("type", 0)) not in NOT_AUTOPILOT_TYPES
+            ):
                 self._on_armed(bool(int(f.get("base_mode", 0)) & MAV_MODE_FLAG_SAFETY_ARMED))
         elif name == "MISSION_ITEM_REACHED":
             seq = int(json.loads(msg.fields_json).get("seq", -1))
@@ -941,24 +971,24 @@ class _Flight:
     # ------------------------------------------------------------------ captures
 
     def _advance(self, current: int) -> None:
-        """The mission's current item is `current`: every capture item before it was reached."""
+        """The mission's current item is `current`: every capture item before it was reached.
+        In fallback mode each viewpoint is triggered directly when its waypoint is reached
+        (only then: a viewpoint passed before the fallback began is not shot from elsewhere)."""
         now = time.monotonic()
         for v in self.plan.viewpoints:
-            if v.id in self.reached:
+            if v.id in self.reached or v.id in self.captured:
                 continue
-            if v.capture_seq < current or (v.capture_seq == current and current > v.waypoint_seq):
-                self.reached.add(v.id)
-                if v.id not in self.captured:
-                    self.pending.append(_Pending(v.id, now))
-            elif self.fallback and v.waypoint_seq < current and v.id not in self.captured:
-                # in fallback mode trigger as soon as the waypoint is reached
-                self.reached.add(v.id)
-                self.pending.append(_Pending(v.id, now))
-        if self.fallback:
-            for p in self.pending:
-                if not p.triggered_direct:
-                    p.triggered_direct = True
-                    asyncio.get_running_loop().create_task(self._direct_trigger(p.vid))
+            passed = v.capture_seq < current or (
+                v.capture_seq == current and current > v.waypoint_seq
+            )
+            if not (passed or (self.fallback and v.waypoint_seq < current)):
+                continue
+            self.reached.add(v.id)
+            p = _Pending(v.id, now)
+            self.pending.append(p)
+            if self.fallback:
+                p.triggered_direct = True
+                asyncio.get_running_loop().create_task(self._direct_trigger(v.id))
 
     def _capture_fields(self) -> dict[str, Any]:
         s = self.s
@@ -972,12 +1002,23 @@ class _Flight:
             "pitch_deg": _num(s.pitch_deg),
         }
 
-    def _match(self, lat: float | None, lon: float | None) -> _Pending | None:
-        """The pending viewpoint a capture belongs to: nearest to its position (when given),
-        else the oldest."""
-        if not self.pending:
-            # a capture report may overtake the mission progress: take the viewpoint the
-            # vehicle is at
+    def _distance_to(self, vid: int, lat: float, lon: float) -> float:
+        from pnd_fly.mission.preflight import distance_m
+
+        v = self.plan.viewpoint(vid)
+        return distance_m(lat, lon, v.lat_deg, v.lon_deg)
+
+    def _match(self, lat: float | None, lon: float | None) -> tuple[_Pending | None, bool]:
+        """The viewpoint a capture belongs to and whether it is a repeat of a captured one.
+
+        A pending viewpoint (capture item reached, no photo yet): the one nearest to the
+        capture's position (within `capture_match_radius_m`), else the oldest when the capture
+        has no position. Else (the report overtook the mission progress) the next viewpoint
+        near the capture, else an already captured one near it (a repeated photo)."""
+        radius = self.opts.capture_match_radius_m
+        if lat is None or lon is None:
+            if self.pending:
+                return self.pending[0], False
             cur = self.s.mission_seq
             for v in self.plan.viewpoints:
                 if (
@@ -986,18 +1027,26 @@ class _Flight:
                     and v.waypoint_seq < cur + 2
                 ):
                     self.reached.add(v.id)
-                    return _Pending(v.id, time.monotonic())
-            return None
-        if lat is None or lon is None or len(self.pending) == 1:
-            return self.pending[0]
-        from pnd_fly.mission.preflight import distance_m
-
-        return min(
-            self.pending,
-            key=lambda p: distance_m(
-                lat, lon, self.plan.viewpoint(p.vid).lat_deg, self.plan.viewpoint(p.vid).lon_deg
-            ),
-        )
+                    return _Pending(v.id, time.monotonic()), False
+            return None, False
+        if self.pending:
+            best = min(self.pending, key=lambda p: self._distance_to(p.vid, lat, lon))
+            if self._distance_to(best.vid, lat, lon) <= radius:
+                return best, False
+        fresh = [
+            v.id
+            for v in self.plan.viewpoints
+            if v.id not in self.captured and v.id not in self.reached
+        ]
+        near = [vid for vid in fresh if self._distance_to(vid, lat, lon) <= radius]
+        if near:
+            vid = min(near, key=lambda k: self._distance_to(k, lat, lon))
+            self.reached.add(vid)
+            return _Pending(vid, time.monotonic()), False
+        done = [vid for vid in self.captured if self._distance_to(vid, lat, lon) <= radius]
+        if done:
+            return _Pending(min(done, key=lambda k: self._distance_to(k, lat, lon)), 0.0), True
+        return None, False
 
     def _on_image_captured(self, f: dict[str, Any]) -> None:
         index = int(f.get("image_index", -1))
@@ -1008,7 +1057,7 @@ class _Flight:
         success = int(f.get("capture_result", 1)) == 1
         lat = f.get("lat", 0) * 1e-7 if f.get("lat") else None
         lon = f.get("lon", 0) * 1e-7 if f.get("lon") else None
-        p = self._match(lat, lon)
+        p, _repeat = self._match(lat, lon)
         fields = self._capture_fields()
         fields["source"] = "camera_image_captured"
         if lat is not None and lon is not None:
@@ -1047,12 +1096,15 @@ class _Flight:
             log.warning("camera reported image %d that matches no viewpoint", index)
             return
         if p in self.pending:
-            # reports arrive in order: pending viewpoints before this one were missed
+            # reports arrive in order: pending viewpoints before this one were missed (those
+            # triggered directly are left to their trigger)
             k = self.pending.index(p)
             for older in self.pending[:k]:
                 if not older.triggered_direct:
                     self._missing(older.vid, "a later viewpoint's photo arrived first")
-            del self.pending[: k + 1]
+            self.pending = [q for q in self.pending[:k] if q.triggered_direct] + self.pending[
+                k + 1 :
+            ]
         if success:
             n = self.captured.get(p.vid, 0) + 1
             self.captured[p.vid] = n
@@ -1100,8 +1152,8 @@ class _Flight:
         """Trigger the camera now (MAV_CMD_IMAGE_START_CAPTURE, else DO_DIGICAM_CONTROL)."""
         from mavsdk.plugins.mavlink_direct import MavlinkMessage
 
-        before = self.capture_reports
         fields = self._capture_fields()
+        t_trigger = self.w.t_s()
         truth = list(self.s.truth_local_m) if self.s.truth_local_m else None
         target = await self._camera_component()
         accepted = False
@@ -1142,9 +1194,9 @@ class _Flight:
                 break
         # wait for the camera's own report; without one, record the trigger moment
         t_end = time.monotonic() + self.opts.capture_timeout_s
-        while time.monotonic() < t_end and self.capture_reports == before:
+        while time.monotonic() < t_end and vid not in self.captured:
             await asyncio.sleep(0.05)
-        if self.capture_reports > before or vid in self.captured:
+        if vid in self.captured:
             return
         for p in list(self.pending):
             if p.vid == vid:
@@ -1152,6 +1204,7 @@ class _Flight:
         if accepted:
             self.w.write(
                 "capture",
+                t_s=t_trigger,
                 viewpoint_id=vid,
                 index=None,
                 seq=self.s.mission_seq,
@@ -1238,7 +1291,7 @@ class _Flight:
                 await asyncio.wait_for(self.ex.mission_raw.start_mission(), timeout=10.0)
             except (ActionError, MissionRawError, TimeoutError) as exc:
                 last = f"{exc.__class__.__name__}: {getattr(getattr(exc, 'result', None), 'name', exc)}"
-                text = self._recent_text()
+                text = self._recent_text(time.monotonic() - t_attempt + 0.5)
                 self.w.event(
                     "start_refused", f"attempt {attempt}: {last} {text}".strip(), attempt=attempt
                 )
@@ -1256,7 +1309,7 @@ class _Flight:
                     self.mission_started = True
                     self.w.event("mission_started", f"mission mode confirmed (attempt {attempt})")
                     return
-            text = self._recent_text()
+            text = self._recent_text(time.monotonic() - t_attempt + 0.5)
             last = f"mode {self.s.flight_mode}, armed {self.s.armed}" + (
                 f": {text}" if text else ""
             )
@@ -1386,7 +1439,8 @@ class _Flight:
         remaining = [v for v in self.plan.ids if v not in self.captured]
         reached_end = self.max_seq >= self.last_capture_seq
         if not reached_end:
-            return "aborted"
+            # landed during a link gap: the vehicle flew on unseen
+            return "link_lost" if self.link_gaps else "aborted"
         return "completed" if not remaining else "completed_with_missing"
 
     async def run(self) -> str:
@@ -1546,10 +1600,111 @@ def execute(
     connect_timeout_s: float = 20.0,
 ) -> list[ExecuteResult]:
     """Synchronous wrapper of `execute_async` (runs its own event loop)."""
-    return asyncio.run(
+    return run_async(
         execute_async(mission_dir, url, sorties, options, log_path, resume_log, connect_timeout_s)
     )
 
 
+def run_async(coro: Coroutine[Any, Any, T]) -> T:
+    """Run `coro` in a new event loop whose blocking mavsdk calls use a private thread pool
+    that is not waited for at the end (a native call still retrying cannot delay the return)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    loop = asyncio.new_event_loop()
+    pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="pnd-fly-mavsdk")
+    loop.set_default_executor(pool)
+    try:
+        return loop.run_until_complete(coro)
+    finally:
+        try:
+            tasks = [t for t in asyncio.all_tasks(loop) if not t.done()]
+            for t in tasks:
+                t.cancel()
+            if tasks:
+                loop.run_until_complete(asyncio.gather(*tasks, return_exceptions=True))
+            loop.run_until_complete(loop.shutdown_asyncgens())
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+            loop.close()
+
+
 def with_options(options: ExecuteOptions, **changes: Any) -> ExecuteOptions:
     return replace(options, **changes)
+
+
+@dataclass(frozen=True)
+class SimRun:
+    """What `fly_builtin_sim` did: the log (one session per flight) and each flight's result."""
+
+    log_path: Path
+    results: tuple[ExecuteResult, ...]
+    url: str
+
+    @property
+    def captured(self) -> set[int]:
+        return {v for r in self.results for v in r.captured}
+
+    @property
+    def remaining(self) -> set[int]:
+        planned = {v for r in self.results for v in (*r.captured, *r.remaining)}
+        return planned - self.captured
+
+
+async def fly_builtin_sim_async(
+    mission_dir: str | Path,
+    log_path: str | Path,
+    *,
+    speed: float = 20.0,
+    seed: int = 1,
+    faults: str | None = None,
+    options: ExecuteOptions | None = None,
+    max_resumes: int = 2,
+) -> SimRun:
+    """Start the built-in simulator (home = the mission's launch point) in a background thread
+    and fly every sortie of `mission_dir` with it, all logged to `log_path` (one session per
+    flight). After each sortie the simulated battery is swapped; a sortie that ends with
+    viewpoints remaining (battery return, missing photos) is resumed up to `max_resumes` times."""
+    from pnd_fly.mission.connection import free_udp_port
+    from pnd_fly.mission.missionfile import Mission
+    from pnd_fly.mission.resume import resume_plan
+    from pnd_fly.sim import SimConfig, start_sim_thread
+
+    mission_dir = Path(mission_dir)
+    log_path = Path(log_path)
+    mission = Mission.load(mission_dir / "mission.json")
+    alt = mission.launch_alt_amsl_m if mission.launch_alt_amsl_m is not None else 353.0
+    home = (mission.launch_lat_deg, mission.launch_lon_deg, float(alt))
+    port = free_udp_port()
+    url = f"udpin://127.0.0.1:{port}"
+    options = replace(options or ExecuteOptions(), source="builtin-sim", dry_run=False)
+    sim = start_sim_thread(
+        SimConfig(gcs_port=port, speed=speed, seed=seed, home=home, faults=faults)
+    )
+    results: list[ExecuteResult] = []
+    try:
+        async with await Executor.open(url, options, timeout_s=20.0) as ex:
+            for sortie in mission.sorties:
+                plan = load_flight_plan(mission_dir, sortie.index)
+                for attempt in range(max_resumes + 1):
+                    if not plan.viewpoints:
+                        break
+                    result = await ex.run_sortie(plan, log_path)
+                    results.append(result)
+                    sim.call(lambda v: v.ap.battery.set_remaining(1.0))  # battery swap
+                    if not result.remaining or attempt == max_resumes:
+                        break
+                    log.warning(
+                        "sortie %d: %d viewpoint(s) remain (%s): resuming",
+                        plan.sortie,
+                        len(result.remaining),
+                        result.status,
+                    )
+                    plan = resume_plan(mission_dir, log_path, sortie.index)
+    finally:
+        sim.stop()
+    return SimRun(log_path, tuple(results), url)
+
+
+def fly_builtin_sim(mission_dir: str | Path, log_path: str | Path, **kw: Any) -> SimRun:
+    """Synchronous `fly_builtin_sim_async`."""
+    return run_async(fly_builtin_sim_async(mission_dir, log_path, **kw))

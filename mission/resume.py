@@ -139,4 +139,17 @@ def resume_plan(
     k = sortie if sortie is not None else log_sortie(flight)
     plan = load_flight_plan(mission_dir, k)
     reduced = reduced_plan(plan, remaining_ids(plan, flight))
-    return replace(reduced, resume_of=str(log_path))
+    return replace(reduced, resume_of=str(log_path), direct_trigger=camera_silent(flight))
+
+
+def camera_silent(flight: FlightLog) -> bool:
+    """Whether the log's last session ended in fallback mode (the camera reports no photos)."""
+    state = False
+    for r in flight.records:
+        if r["type"] == "header":
+            state = False
+        elif r["type"] == "event" and r.get("event") == "fallback_trigger":
+            state = True
+        elif r["type"] == "event" and r.get("event") == "fallback_off":
+            state = False
+    return state

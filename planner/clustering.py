@@ -18,15 +18,17 @@ from pnd_fly.planner.visibility import Pairs
 def bin_index(angle_rad: np.ndarray, bin_width_rad: float, max_angle_rad: float) -> np.ndarray:
     """(p,) angles -> (p,) bin numbers; the maximum angle itself belongs to the last bin."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
-    b = np.floor(np.asarray(angle_rad) / bin_width_rad + 1e-12).astype(np.int64)
-    return np.clip(b, 0, n_bins - 1)
+    a = np.asarray(angle_rad)
+    b = np.floor(a * a.dtype.type(1.0 / bin_width_rad) + a.dtype.type(1e-6)).astype(np.int8)
+    return np.clip(b, 0, n_bins - 1, out=b)
 
 
 def csr(keys: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
     """Group indices by integer key: returns (ptr (n_keys + 1,), order (p,)) so that the
     members of key k are order[ptr[k]:ptr[k + 1]]."""
-    small = n_keys < 2**31
-    order = np.argsort(keys.astype(np.int32) if small else keys, kind="stable")
+    if n_keys < 2**31 and keys.dtype != np.int32:
+        keys = keys.astype(np.int32)
+    order = np.argsort(keys, kind="stable")
     ptr = np.zeros(n_keys + 1, dtype=np.int64)
     np.cumsum(np.bincount(keys, minlength=n_keys), out=ptr[1:])
     return ptr, order
@@ -78,8 +80,9 @@ class Histograms:
         stay in the pair list (for the image-overlap test) but in no histogram."""
         n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
         in_hist = pairs.angle_rad <= max_angle_rad + 1e-6
-        b = np.where(in_hist, bin_index(pairs.angle_rad, bin_width_rad, max_angle_rad), n_bins)
-        slot = pairs.tri.astype(np.int64) * (n_bins + 1) + b
+        b = bin_index(pairs.angle_rad, bin_width_rad, max_angle_rad)
+        b[~in_hist] = n_bins
+        slot = pairs.tri * np.int32(n_bins + 1) + b
         slot_ptr, order = csr(slot, n_tris * (n_bins + 1))
         sorted_pairs = Pairs(
             *(

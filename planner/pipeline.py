@@ -63,6 +63,7 @@ class PlanParams:
     scale: float = 1.0
     orbit_overlap: float = 0.7
     normal_smoothing_m: float = 1.0  # candidates follow normals smoothed over this radius
+    new_blocks: bool = True  # start a new image block when the overlap chain cannot go on
 
     def validate(self) -> None:
         checks = [
@@ -207,6 +208,7 @@ def plan_viewpoints(
             mc_trials=params.mc_trials,
             sigma_px=params.sigma_px,
             seed=params.seed,
+            new_blocks=params.new_blocks,
             progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
         )
     k = sel.selected
@@ -250,7 +252,8 @@ def plan_viewpoints(
         "reconstructed_by_condition2_pct": round(
             100.0 * np.count_nonzero(rec == 2) / max(n_recable, 1), 2
         ),
-        "min_overlap_with_earlier": round(float(sel.overlap_with_earlier[1:].min(initial=1.0)), 4),
+        "min_overlap_with_earlier": round(float(np.nanmin(sel.overlap_with_earlier, initial=1.0)), 4),
+        "image_blocks": int(sel.block.max(initial=0)) + 1,
         "stop_reason": sel.stop_reason,
         "stage_seconds": timer.seconds,
     }

@@ -52,6 +52,7 @@ def print_summary(summary: dict[str, Any], out_dir: str) -> None:
         ("reconstructed_by_condition1_pct", "  by condition 1 (%)"),
         ("reconstructed_by_condition2_pct", "  by condition 2 (%)"),
         ("reconstructed_all_pct", "% of all triangles"),
+        ("image_blocks", "image blocks (SfM components)"),
         ("stop_reason", "stopped because"),
         ("total_seconds", "time (s)"),
     ]

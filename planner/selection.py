@@ -20,6 +20,12 @@ share of the cells holding any centre the camera sees that also hold a centre bo
 smaller of the two images' values. Normalising by the cells the object occupies rather than by
 the whole image keeps the measure meaningful when the building fills only part of the frame.
 At least `min_shared` common centres are required too.
+
+Departure from Algorithm 1: when no candidate overlaps the selected set but some still have
+support (a second building, or a part the overlap chain cannot reach), the paper stops; with
+`new_blocks` (default) selection starts a new *image block* at the best of them, and the
+number of blocks is reported: each block is connected for SfM, blocks are not connected to
+each other.
 """
 
 from __future__ import annotations
@@ -43,9 +49,9 @@ class Selection:
     reconstructed: np.ndarray  # (n_tris,) 0 no, 1 by condition 1, 2 by condition 2
     reconstructable: np.ndarray  # (n_tris,) bool: seen by >= 2 candidates
     phi: np.ndarray  # (n_tris,) Monte Carlo threshold (m^2), inf where undefined
-    overlap_with_earlier: (
-        np.ndarray
-    )  # (r,) best overlap of each selected camera with an earlier one
+    # (r,) best overlap of each selected camera with an earlier one (nan: first of a block)
+    overlap_with_earlier: np.ndarray
+    block: np.ndarray  # (r,) image block of each selected camera (0, 1, ...)
     stop_reason: str
 
 
@@ -104,6 +110,7 @@ def select_views(
     sigma_px: float = 1.0,
     seed: int = 0,
     max_views: int | None = None,
+    new_blocks: bool = True,
     progress: Callable[[int, float], None] | None = None,
 ) -> Selection:
     """Algorithm 1 on the histograms `h` of candidates with orientations R (k, 3, 3)."""
@@ -148,23 +155,26 @@ def select_views(
 
     selected: list[int] = []
     overlaps: list[float] = []
+    blocks: list[int] = []
     stop = "no camera with support left"
     while True:
-        if selected:
-            eligible = ~chosen & (support > 0) & (best_overlap > overlap_threshold)
-            if not eligible.any():
-                stop = (
-                    "no camera meets the overlap constraint"
-                    if (~chosen & (support > 0)).any()
-                    else "no camera with support left"
-                )
-                break
+        eligible = ~chosen & (support > 0) & (best_overlap > overlap_threshold)
+        if selected and eligible.any():
             c = int(np.argmax(np.where(eligible, support, -1)))
+            overlaps.append(float(best_overlap[c]))
+            blocks.append(blocks[-1])
         else:
-            if support.max() <= 0:
+            open_support = np.where(chosen, 0, support)
+            if open_support.max() <= 0:
                 break
-            c = int(np.argmax(support))
-        overlaps.append(float(best_overlap[c]) if selected else 1.0)
+            if selected and not new_blocks:
+                stop = "no camera meets the overlap constraint"
+                break
+            # First camera, or no candidate overlaps the selected set although some still have
+            # support (e.g. a second building): start a new image block at the best of them.
+            c = int(np.argmax(open_support))
+            overlaps.append(float("nan"))
+            blocks.append(blocks[-1] + 1 if blocks else 0)
         selected.append(c)
         chosen[c] = True
         own_all = h.cam_pairs(c)
@@ -218,5 +228,6 @@ def select_views(
         reconstructable=reconstructable,
         phi=phi,
         overlap_with_earlier=np.array(overlaps),
+        block=np.array(blocks, dtype=np.int64),
         stop_reason=stop,
     )

@@ -237,7 +237,7 @@ def visible_pairs(
         u = fx * x[ci, si] / zz + cx
         v = fy * y[ci, si] / zz + cy
         cos = along[ci, si] / np.sqrt(np.maximum(dist2[ci, si], 1e-12))
-        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        angle = np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32)
         n_rays += len(ci)
         clear = segment_clear(mesh, centres[ti], normals[ti], C[ci], intersector)
         parts.append(
@@ -255,5 +255,8 @@ def visible_pairs(
     if not parts:
         i, f = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
         return Pairs(i, i, f, f, f, f, n_rays)
-    cam, tri, angle, u, v, z = (np.concatenate(x) for x in zip(*parts, strict=True))
-    return Pairs(cam, tri, angle, u, v, z, n_tested=n_rays)
+    columns = []
+    for k in range(6):  # concatenate field by field, freeing the chunks as we go
+        columns.append(np.concatenate([part[k] for part in parts]))
+        parts = [(*part[:k], None, *part[k + 1 :]) for part in parts]  # type: ignore[misc]
+    return Pairs(*columns, n_tested=n_rays)

@@ -37,7 +37,9 @@ def write_circle_mission(
     georef = EXAMPLE
     launch = np.asarray(launch_local_m, dtype=float)
     ang = np.linspace(math.pi, -math.pi, n, endpoint=False)  # start next to the launch point
-    pos = np.column_stack([radius_m * np.cos(ang), radius_m * np.sin(ang), np.full(n, launch[2] + alt_rel_m)])
+    pos = np.column_stack(
+        [radius_m * np.cos(ang), radius_m * np.sin(ang), np.full(n, launch[2] + alt_rel_m)]
+    )
     h0 = georef.wgs84_from_local(launch[None, :])[0, 2]
     llh = georef.wgs84_from_local(pos)
     look_yaw = np.arctan2(-pos[:, 1], -pos[:, 0])
@@ -50,12 +52,15 @@ def write_circle_mission(
         ids.append(vid)
         wp = len(items)
         alt_rel = float(llh[k, 2] - h0)
-        items.append(_it(wp, 16, 3, hold_s, 1.0, 0, float(heading[k]), llh[k, 0], llh[k, 1], alt_rel))
+        items.append(
+            _it(wp, 16, 3, hold_s, 1.0, 0, float(heading[k]), llh[k, 0], llh[k, 1], alt_rel)
+        )
         items.append(_it(wp + 1, 1000, 2, -15.0, 0, NAN, NAN, 0, 0, 0))
         items.append(_it(wp + 2, 2000, 2, 0, 0, 1, k + 1, 0, 0, 0))
         waypoint[vid], capture[vid] = wp, wp + 2
     items.append(_it(len(items), 20, 2, 0, 0, 0, 0, 0, 0, 0))
-    path = np.vstack([launch, launch + [0, 0, alt_rel_m], pos, launch + [0, 0, alt_rel_m], launch])
+    top = launch + np.array([0.0, 0.0, alt_rel_m])
+    path = np.vstack([launch, top, pos, top, launch])
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
     sortie = Sortie(
         index=1,

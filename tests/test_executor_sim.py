@@ -29,9 +29,13 @@ OPTS = ExecuteOptions(source="builtin-sim", fsync=False, flight_timeout_s=60.0)
 
 
 @contextmanager
-def simulator(mission_dir: Path, faults: str | None = None, **kw: object) -> Iterator[tuple[SimThread, str]]:
+def simulator(
+    mission_dir: Path, faults: str | None = None, **kw: object
+) -> Iterator[tuple[SimThread, str]]:
     port = free_udp_port()
-    config = SimConfig(gcs_port=port, speed=SPEED, seed=1, home=home_of(mission_dir), faults=faults, **kw)  # type: ignore[arg-type]
+    config = SimConfig(
+        gcs_port=port, speed=SPEED, seed=1, home=home_of(mission_dir), faults=faults, **kw
+    )  # type: ignore[arg-type]
     sim = start_sim_thread(config)
     try:
         yield sim, f"udpin://127.0.0.1:{port}"
@@ -94,7 +98,16 @@ def test_full_sortie_all_captures_complete_log(mission: Path, tmp_path: Path) ->
     assert len(tel) / (t_dis - t_arm) >= 5.0
     gaps = np.diff([r["t_s"] for r in tel])
     assert gaps.max() < 0.5
-    for key in ("lat_deg", "lon_deg", "alt_rel_m", "heading_deg", "battery_pct", "flight_mode", "armed", "mission_seq"):
+    for key in (
+        "lat_deg",
+        "lon_deg",
+        "alt_rel_m",
+        "heading_deg",
+        "battery_pct",
+        "flight_mode",
+        "armed",
+        "mission_seq",
+    ):
         assert key in tel[0]
     assert max(r["alt_rel_m"] for r in tel) > 6.0
     assert log.of_type("truth")
@@ -113,7 +126,9 @@ def test_dry_run_never_arms(mission: Path, tmp_path: Path) -> None:
     assert res.status == "dry_run"
     assert first_arm is None
     assert n_items == 20
-    assert res.estimate["time_s"] == 120.0 and res.estimate["battery_needed_pct"] == pytest.approx(10.0, abs=0.1)
+    assert res.estimate["time_s"] == 120.0 and res.estimate["battery_needed_pct"] == pytest.approx(
+        10.0, abs=0.1
+    )
     log = read_flight_log(log_path)
     assert log.complete and log.records[-1]["status"] == "dry_run"
     assert not events(log, "armed") and events(log, "verified")
@@ -122,9 +137,11 @@ def test_dry_run_never_arms(mission: Path, tmp_path: Path) -> None:
 def test_preflight_refuses_far_home(mission: Path, tmp_path: Path) -> None:
     lat, lon, alt = home_of(mission)
     port = free_udp_port()
-    sim = start_sim_thread(SimConfig(gcs_port=port, speed=SPEED, seed=1, home=(lat + 3e-4, lon, alt)))
+    sim = start_sim_thread(
+        SimConfig(gcs_port=port, speed=SPEED, seed=1, home=(lat + 3e-4, lon, alt))
+    )
     try:
-        with pytest.raises(PreflightError, match="home is 3[0-9]"):
+        with pytest.raises(PreflightError, match=r"home is 3[0-9]"):
             fly(mission, f"udpin://127.0.0.1:{port}", tmp_path / "far.jsonl")
         assert sim.call(lambda v: v.ap.first_arm_t_s) is None
     finally:
@@ -148,7 +165,10 @@ def test_rejected_item_is_named(tmp_path: Path) -> None:
     data = json.loads((mission / "mission.json").read_text())
     data["sorties"][0]["items"][5]["command"] = 31999  # unsupported by the vehicle
     (mission / "mission.json").write_text(json.dumps(data))
-    with simulator(mission) as (_sim, url), pytest.raises(VehicleError, match=r"item 5 \(31999.*UNSUPPORTED"):
+    with (
+        simulator(mission) as (_sim, url),
+        pytest.raises(VehicleError, match=r"item 5 \(31999.*UNSUPPORTED"),
+    ):
         fly(mission, url, tmp_path / "rej.jsonl")
 
 
@@ -242,7 +262,9 @@ def test_kill_9_mid_flight_leaves_readable_log(mission: Path, tmp_path: Path) ->
     assert log.header["viewpoints"]
 
 
-def test_cli_no_autopilot_is_a_clear_error(mission: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_no_autopilot_is_a_clear_error(
+    mission: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from pnd_fly.cli import main
 
     port = free_udp_port()
@@ -265,8 +287,154 @@ def test_cli_dry_run(mission: Path, tmp_path: Path, capsys: pytest.CaptureFixtur
 
     with simulator(mission) as (_sim, url):
         port = url.rsplit(":", 1)[1]
-        code = main(["execute", str(mission), "--udp", f"127.0.0.1:{port}", "--dry-run", "--log", str(tmp_path / "d.jsonl")])
+        code = main(
+            [
+                "execute",
+                str(mission),
+                "--udp",
+                f"127.0.0.1:{port}",
+                "--dry-run",
+                "--log",
+                str(tmp_path / "d.jsonl"),
+            ]
+        )
     out = capsys.readouterr().out
     assert code == 0, out
     assert "dry_run" in out and "20 items uploaded and verified" in out
     assert math.isfinite(float(out.split("estimated flight ")[1].split(" s")[0]))
+
+
+def _wait_for_captures(log_path: Path, n: int, timeout_s: float = 30.0) -> bool:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if log_path.exists() and log_path.read_text().count('"type": "capture"') >= n:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_ctrl_c_holds_then_returns(mission: Path, tmp_path: Path) -> None:
+    """SIGINT to the CLI: hold, then (no terminal to ask) return; the vehicle lands."""
+    import signal
+
+    log_path = tmp_path / "sigint.jsonl"
+    with simulator(mission) as (sim, url):
+        port = url.rsplit(":", 1)[1]
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "pnd_fly.cli", "execute", str(mission), "--udp", f"127.0.0.1:{port}",
+             "--log", str(log_path), "--no-progress"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            assert _wait_for_captures(log_path, 2)
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert sim.call(lambda v: not v.ap.armed)
+    assert proc.returncode == 1, err
+    log = read_flight_log(log_path)
+    assert log.complete and log.records[-1]["status"] == "aborted"
+    assert events(log, "interrupted") and events(log, "operator")[0]["choice"] == "return"
+    modes = [e["mode"] for e in events(log, "mode")]
+    assert "HOLD" in modes[modes.index("MISSION") :] and "RETURN_TO_LAUNCH" in modes
+    assert "--resume" in out
+
+
+def test_ctrl_c_continue(mission: Path, tmp_path: Path) -> None:
+    """In-process SIGINT with a prompt answering 'continue': the mission completes."""
+    import signal
+    import threading
+
+    log_path = tmp_path / "continue.jsonl"
+    asked: list[str] = []
+
+    async def prompt(question: str) -> str:
+        asked.append(question)
+        return "c"
+
+    def interrupt() -> None:
+        if _wait_for_captures(log_path, 2):
+            signal.raise_signal(signal.SIGINT)
+
+    with simulator(mission) as (_sim, url):
+        t = threading.Thread(target=interrupt, daemon=True)
+        t.start()
+        res = fly(mission, url, log_path, handle_sigint=True, prompt=prompt)
+        t.join(5)
+    assert asked and res.status == "completed" and not res.remaining
+    log = read_flight_log(log_path)
+    assert events(log, "operator")[0]["choice"] == "continue"
+
+
+@pytest.mark.slow
+def test_demo_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pnd_fly.cli import main
+
+    out = tmp_path / "demo"
+    assert main(["demo", "-o", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "report.html" in text
+    log = read_flight_log(out / "flight.jsonl")
+    assert log.complete and log.records[-1]["status"] == "completed"
+    assert len(log.captured_ids()) == len(log.planned())
+    assert (out / "report" / "report.json").exists()
+
+
+def test_camera_never_reports_direct_trigger_and_resume(mission: Path, tmp_path: Path) -> None:
+    """A camera that never reports: captures are recorded from telemetry at accepted direct
+    triggers, and the resumed flight triggers directly from its first viewpoint."""
+    log_path = tmp_path / "silent.jsonl"
+    with simulator(mission, faults="camera_fail:100") as (_sim, url):
+        res = fly(mission, url, log_path, capture_timeout_s=0.5)
+        assert 100 in res.remaining and len(res.captured) >= 3, res
+        log = read_flight_log(log_path)
+        caps = [c for c in log.of_type("capture") if c["viewpoint_id"] is not None]
+        assert caps and all(c["source"] == "telemetry" and c["index"] is None for c in caps)
+        planned = {v["id"]: np.array(v["position_local_m"]) for v in log.header["viewpoints"]}
+        for c in caps:  # stamped when the trigger was sent, at the viewpoint
+            assert (
+                np.linalg.norm(np.array(c["position_local_m"]) - planned[c["viewpoint_id"]]) < 3.0
+            )
+        res2 = resume(mission, url, log_path)
+    assert res2.status == "completed", res2
+    assert read_flight_log(log_path).captured_ids() == {100, 101, 102, 103, 104, 105}
+
+
+@pytest.mark.px4
+def test_full_sortie_against_px4_sitl(mission: Path, tmp_path: Path) -> None:
+    """The same sortie against a real PX4 SITL (SIH) with the stand-alone MAVLink camera."""
+    import asyncio
+    import random
+    import threading
+
+    from pnd_fly.sim.camera import run_px4_camera
+    from pnd_fly.sim.px4 import Px4Config, Px4Sitl, px4_dir_from_env
+
+    px4_dir = px4_dir_from_env()
+    if px4_dir is None:
+        pytest.skip("PND_FLY_PX4_DIR not set")
+    instance = random.randint(1, 9)
+    config = Px4Config(px4_dir, home_of(mission), speed=5.0, instance=instance)
+    loop = asyncio.new_event_loop()
+    stop = asyncio.Event()
+    cam = threading.Thread(
+        target=lambda: loop.run_until_complete(run_px4_camera(config.camera_port, stop)),
+        daemon=True,
+    )
+    cam.start()
+    try:
+        with Px4Sitl(config) as px4:
+            px4.wait_ready(90.0)
+            from dataclasses import replace
+
+            opts = replace(OPTS, source="px4", flight_timeout_s=300.0, start_retry_wait_s=3.0)
+            res = execute(
+                mission, f"udpin://127.0.0.1:{config.api_port}", [1], opts,
+                log_path=tmp_path / "px4.jsonl", connect_timeout_s=30.0,
+            )[0]  # fmt: skip
+    finally:
+        loop.call_soon_threadsafe(stop.set)
+        cam.join(5)
+    assert res.status == "completed" and not res.remaining, res

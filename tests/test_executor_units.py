@@ -44,7 +44,9 @@ def test_connection_strings(spec: str, url: str) -> None:
     assert mavsdk_url(spec) == url
 
 
-@pytest.mark.parametrize("spec", ["", "foo", ":0", ":99999", "ftp://x:1", "udpout://:14540", "host:"])
+@pytest.mark.parametrize(
+    "spec", ["", "foo", ":0", ":99999", "ftp://x:1", "udpout://:14540", "host:"]
+)
 def test_bad_connection_strings(spec: str) -> None:
     with pytest.raises(InputError):
         mavsdk_url(spec)
@@ -55,13 +57,21 @@ def test_free_udp_port() -> None:
 
 
 def _status(**kw: float | None) -> VehicleStatus:
-    base = dict(home_lat_deg=47.0707, home_lon_deg=15.4395, home_alt_amsl_m=353.0, battery_pct=100.0)
+    base = dict(
+        home_lat_deg=47.0707, home_lon_deg=15.4395, home_alt_amsl_m=353.0, battery_pct=100.0
+    )
     base.update(kw)
     return VehicleStatus(**base)  # type: ignore[arg-type]
 
 
 def _pre(status: VehicleStatus, limits: PreflightLimits | None = None, **kw: float):
-    args = dict(time_s=300.0, max_alt_rel_m=12.0, max_distance_m=30.0, launch_lat_deg=47.0707, launch_lon_deg=15.4395)
+    args = dict(
+        time_s=300.0,
+        max_alt_rel_m=12.0,
+        max_distance_m=30.0,
+        launch_lat_deg=47.0707,
+        launch_lon_deg=15.4395,
+    )
     args.update(kw)
     return evaluate_preflight(status=status, limits=limits or PreflightLimits(), **args)  # type: ignore[arg-type]
 
@@ -108,14 +118,18 @@ def _plan(n_vp: int = 4) -> FlightPlan:
     vps = []
     for k in range(n_vp):
         if k == 2:
-            items.append(_item(len(items), 16, 3, 0, 1, 0, math.nan, lat0 + 2e-4, lon0 + 2e-4, 15.0))
+            items.append(
+                _item(len(items), 16, 3, 0, 1, 0, math.nan, lat0 + 2e-4, lon0 + 2e-4, 15.0)
+            )
         lat, lon = lat0 + 1e-4 * (k + 1), lon0
         wp = len(items)
         items.append(_item(wp, 16, 3, 1.0, 0.5, 0, 90.0, lat, lon, 10.0))
         items.append(_item(wp + 1, 1000, 2, -20.0, 0, 0, 0, 0, 0, 0))
         items.append(_item(wp + 2, 2000, 2, 0, 0, 1, k + 1, 0, 0, 0))
         vps.append(
-            PlannedViewpoint(10 + k, (0.0, 11.1 * (k + 1), 10.0), lat, lon, 10.0, 90.0, -20.0, wp + 2, wp)
+            PlannedViewpoint(
+                10 + k, (0.0, 11.1 * (k + 1), 10.0), lat, lon, 10.0, 90.0, -20.0, wp + 2, wp
+            )
         )
     items.append(_item(len(items), 20, 2))
     return FlightPlan(
@@ -157,7 +171,9 @@ def replace_mav(item, **kw):  # type: ignore[no-untyped-def]
 
 
 def test_plan_item_from_mission_file_forms() -> None:
-    a = PlanItem.from_any({"seq": 2, "command": 16, "frame": 3, "params": [1, 2, 3, None, 47, 15, 9]})
+    a = PlanItem.from_any(
+        {"seq": 2, "command": 16, "frame": 3, "params": [1, 2, 3, None, 47, 15, 9]}
+    )
     assert math.isnan(a.params[3]) and a.params[6] == 9.0 and a.autocontinue
     b = PlanItem.from_any({"seq": 2, "command": 16, "frame": 3, "autoContinue": False,
                            **{f"param{i}": float(i) for i in range(1, 8)}})  # fmt: skip

@@ -59,8 +59,14 @@ def test_truncated_last_line_is_dropped(tmp_path: Path) -> None:
         ('{"type": "telemetry", "t_s": 0}\n', "header"),
         ('{"type": "header", "format": "other", "version": 1}\n', "format"),
         ('{"type": "header", "format": "pnd-fly-flightlog", "version": 99}\n', "version"),
-        ('{"type": "header", "format": "pnd-fly-flightlog", "version": 1}\nnot json\n{"type":"end"}\n', "line 2"),
-        ('{"type": "header", "format": "pnd-fly-flightlog", "version": 1}\n{"type": "bogus"}\n', "line 2"),
+        (
+            '{"type": "header", "format": "pnd-fly-flightlog", "version": 1}\nnot json\n{"type":"end"}\n',
+            "line 2",
+        ),
+        (
+            '{"type": "header", "format": "pnd-fly-flightlog", "version": 1}\n{"type": "bogus"}\n',
+            "line 2",
+        ),
     ],
 )
 def test_bad_logs_are_input_errors(tmp_path: Path, content: str, message: str) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 import subprocess
 import sys
 from pathlib import Path
@@ -230,3 +231,29 @@ def test_cli_plan_json_summary(tmp_path):
     data = json.loads(Path(tmp_path / "o" / "viewpoints.json").read_text())
     assert data["format"] == "pnd-fly-viewpoints" and data["version"] == 1
     assert set(data["camera"]["intrinsics"]) == {"fx_px", "fy_px", "cx_px", "cy_px"}
+
+
+@pytest.mark.parametrize("ext", ["obj", "stl", "glb", "off", "ply"])
+def test_mesh_formats_load_the_same_surface(tmp_path, ext):
+    path = tmp_path / f"b.{ext}"
+    small_building().export(path)
+    m, report = meshmod.load_mesh(path)
+    assert m.area == pytest.approx(small_building().area, rel=1e-6)
+    assert report.components_flipped == 0
+
+
+def test_two_buildings_get_two_image_blocks():
+    a = small_building()
+    b = small_building()
+    b.apply_translation((80.0, 0, 0))  # far beyond any camera's overlap with the first
+    m, _ = meshmod.validate_mesh(trimesh.util.concatenate([a, b]))
+    from pnd_fly.planner.pipeline import plan_viewpoints
+
+    params = PlanParams(gsd_m=0.012)
+    vps, summary = plan_viewpoints(m, load_camera("lx3"), params)
+    assert summary["image_blocks"] == 2
+    assert summary["reconstructed_pct"] >= 95.0
+    xs = np.array([v.position_local_m[0] for v in vps])
+    assert (xs < 40).any() and (xs > 40).any()
+    _, single = plan_viewpoints(m, load_camera("lx3"), replace(params, new_blocks=False))
+    assert single["image_blocks"] == 1 and single["reconstructed_pct"] < 60.0

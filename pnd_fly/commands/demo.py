@@ -1,17 +1,90 @@
-"""`pnd-fly demo` (placeholder until its issue lands)."""
+"""`pnd-fly demo -o DIR`: plan the example house, fly it in the built-in simulator, report."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 
-from pnd_fly.errors import PndFlyError
-
-HELP = "demo (not available yet)"
+HELP = "one command: plan an example building, fly every sortie in the built-in simulator, report"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument(
+        "-o", "--out", default="out/demo", help="output folder (default %(default)s)"
+    )
+    parser.add_argument(
+        "--example", choices=("house", "tower"), default="house", help="example building"
+    )
+    parser.add_argument(
+        "--camera", default="lx3", help="camera preset or JSON file (default %(default)s)"
+    )
+    parser.add_argument(
+        "--speed", type=float, default=20.0, help="simulation speed factor (default %(default)s)"
+    )
+    parser.add_argument("--seed", type=int, default=1, help="simulator seed (default %(default)s)")
+    parser.add_argument(
+        "--faults",
+        default=None,
+        help="simulator faults, e.g. 'battery_low@item30' (see pnd-fly sim)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no live progress display")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise PndFlyError("'demo' is not implemented yet")
+    from pathlib import Path
+
+    from pnd_fly.errors import InputError
+    from pnd_fly.mission.executor import ExecuteOptions, fly_builtin_sim
+    from pnd_fly.planner.camera import load_camera
+    from pnd_fly.planner.examples import example_mesh
+    from pnd_fly.planner.pipeline import plan_to_dir
+
+    if not args.speed > 0:
+        raise InputError(f"--speed must be > 0, got {args.speed}")
+    out = Path(args.out)
+    t0 = time.monotonic()
+    mesh_path = out / f"{args.example}.ply"
+    out.mkdir(parents=True, exist_ok=True)
+    from pnd_fly.jsonfile import write_bytes_atomic
+
+    write_bytes_atomic(mesh_path, example_mesh(args.example).export(file_type="ply"))
+    mission_dir = out / "mission"
+    print(f"[1/3] planning the example {args.example} ({mesh_path}) ...", flush=True)
+    vset, mission = plan_to_dir(mesh_path, mission_dir, load_camera(args.camera))
+    assert mission is not None
+    n_vp = len(vset.viewpoints)
+    est = sum(s.time_s for s in mission.sorties)
+    print(
+        f"      {n_vp} viewpoints, {len(mission.sorties)} sortie(s), estimated flight "
+        f"{est / 60:.1f} min -> {mission_dir}",
+        flush=True,
+    )
+    log_path = out / "flight.jsonl"
+    if log_path.exists():
+        log_path.unlink()  # a fresh demo, not a resume of an old one
+    print(f"[2/3] flying in the built-in simulator at {args.speed:g}x ...", flush=True)
+    options = ExecuteOptions(
+        progress=not args.no_progress and sys.stdout.isatty(), handle_sigint=True
+    )
+    sim_run = fly_builtin_sim(
+        mission_dir, log_path, speed=args.speed, seed=args.seed, faults=args.faults, options=options
+    )
+    for r in sim_run.results:
+        n = len(r.captured) + len(r.remaining)
+        print(f"      sortie {r.sortie}: {r.status}, {len(r.captured)}/{n} photos")
+    print(f"      {len(sim_run.captured)}/{n_vp} viewpoints captured -> {log_path}", flush=True)
+    print("[3/3] writing the post-flight report ...", flush=True)
+    from pnd_fly.mission.report import write_report
+
+    rep = write_report(log_path, out / "report")
+    print()
+    print(f"done in {time.monotonic() - t0:.0f} s. Everything is in {out}/:")
+    print(f"  mesh            {mesh_path}")
+    print(f"  mission         {mission_dir}/mission.json (+ sortie_NN.plan for QGroundControl)")
+    print(f"  viewpoints      {mission_dir}/viewpoints.json")
+    print(f"  flight log      {log_path}")
+    print(f"  report          {rep.files.get('report_html', out / 'report' / 'report.html')}")
+    if rep.refly_dir is not None:
+        print(f"  re-fly mission  {rep.refly_dir}")
+    return 0 if not sim_run.remaining else 1

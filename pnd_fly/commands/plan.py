@@ -102,6 +102,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="multiply mesh coordinates (0.001 for millimetres)",
     )
     parser.add_argument(
+        "--single-block",
+        action="store_true",
+        help="stop when the overlap chain breaks instead of starting a new image block (paper)",
+    )
+    parser.add_argument(
         "--georef", default=None, help="georef JSON (default: the example georef, Graz)"
     )
     parser.add_argument("--no-path", action="store_true", help="write viewpoints.json only")
@@ -129,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         mc_trials=args.mc_trials,
         seed=args.seed,
         scale=args.scale,
+        new_blocks=not args.single_block,
     )
     params.validate()
     camera = load_camera(args.camera)
