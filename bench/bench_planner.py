@@ -60,23 +60,28 @@ def main() -> None:
             params.min_height_m,
             smoothing_m=params.normal_smoothing_m,
         )
+        # Random camera-triangle rays of the same count, cast in chunks of 1M (to measure the
+        # ray engine, not the memory of one huge batch).
         rng = np.random.default_rng(0)
         n_rays = summary["rays_cast"]
-        ci = rng.integers(0, len(c), n_rays)
-        ti = rng.integers(0, len(sub.faces), n_rays)
-        o = sub.triangles_center[ti] + 0.01 * sub.face_normals[ti]
-        d = c.positions[ci] - o
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        t1 = time.perf_counter()
-        inter.intersects_first(o, d)
-        rays = time.perf_counter() - t1
+        rays = 0.0
+        for start in range(0, n_rays, 1_000_000):
+            k = min(1_000_000, n_rays - start)
+            ci = rng.integers(0, len(c), k)
+            ti = rng.integers(0, len(sub.faces), k)
+            t1 = time.perf_counter()
+            visibility.segment_clear(
+                mesh, sub.triangles_center[ti], sub.face_normals[ti], c.positions[ci], inter
+            )
+            rays += time.perf_counter() - t1
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         stages = ", ".join(f"{k} {v:.2f}" for k, v in timer.seconds.items())
+        rss = ", ".join(f"{k} {v:.0f}" for k, v in timer.peak_rss_mib.items())
         print(
             f"{copies:>3}x: {summary['faces_in']} faces -> {summary['triangles']} triangles, "
             f"{summary['feasible']} feasible, {summary['visibility_pairs']} pairs, "
             f"{summary['selected']} selected, {summary['reconstructed_pct']}% | "
-            f"total {total:.2f} s ({stages}) | {n_rays} rays alone {rays:.2f} s | peak RSS {peak:.0f} MiB"
+            f"total {total:.2f} s ({stages}) | {n_rays} rays alone {rays:.2f} s | peak RSS {peak:.0f} MiB (after stage: {rss})"
         )
 
 

@@ -234,6 +234,8 @@ class FlightPlan:
     plan_file: str | None = None
     resume_of: str | None = None  # the log a resumed flight continues
     direct_trigger: bool = False  # start in fallback mode (the camera is known not to report)
+    endurance_s: float | None = None  # the planner's battery endurance (mission parameters)
+    reserve_fraction: float | None = None
 
     @property
     def ids(self) -> tuple[int, ...]:
@@ -333,7 +335,12 @@ def load_flight_plan(mission_dir: str | Path, sortie: int = 1) -> FlightPlan:
             break
     if margin is None and isinstance(getattr(mission, "margin_m", None), int | float):
         margin = float(mission.margin_m)
+    params = mission.parameters if isinstance(mission.parameters, dict) else {}
+    endurance = params.get("endurance_s")
+    reserve = params.get("reserve_fraction")
     return FlightPlan(
+        endurance_s=float(endurance) if isinstance(endurance, int | float) else None,
+        reserve_fraction=float(reserve) if isinstance(reserve, int | float) else None,
         mission_dir=mission_dir,
         sortie=int(s.index),
         items=items,
@@ -573,6 +580,11 @@ class Executor:
 
     async def preflight(self, plan: FlightPlan) -> tuple[VehicleStatus, PreflightReport]:
         status = await read_vehicle_status(self.link.system, self.options.preflight_timeout_s)
+        limits = self.options.limits
+        if limits.endurance_s is None and plan.endurance_s is not None:
+            limits = replace(limits, endurance_s=plan.endurance_s)
+        if limits.battery_reserve_pct is None and plan.reserve_fraction is not None:
+            limits = replace(limits, battery_reserve_pct=100.0 * plan.reserve_fraction)
         report = evaluate_preflight(
             time_s=plan.time_s,
             max_alt_rel_m=plan.max_alt_rel_m,
@@ -580,7 +592,7 @@ class Executor:
             launch_lat_deg=plan.launch_lat_deg,
             launch_lon_deg=plan.launch_lon_deg,
             status=status,
-            limits=self.options.limits,
+            limits=limits,
         )
         return status, report
 
@@ -814,6 +826,8 @@ class _Flight:
         self.link_lost_at: float | None = None
         self.max_seq = -1  # highest mission item seen current while flying
         self.link_gaps = 0
+        self.trigger_tasks: set[asyncio.Task[None]] = set()
+        self.sysid = 1
         self.silent_since = math.nan  # monotonic time of the last message before a gap
         self.we_commanded: str | None = None  # a mode change we asked for (hold/rtl/land)
         self.progress: Any = None
@@ -988,7 +1002,9 @@ class _Flight:
             self.pending.append(p)
             if self.fallback:
                 p.triggered_direct = True
-                asyncio.get_running_loop().create_task(self._direct_trigger(v.id))
+                task = asyncio.get_running_loop().create_task(self._direct_trigger(v.id))
+                self.trigger_tasks.add(task)
+                task.add_done_callback(self.trigger_tasks.discard)
 
     def _capture_fields(self) -> dict[str, Any]:
         s = self.s
@@ -1162,7 +1178,7 @@ class _Flight:
             (CMD_DO_DIGICAM_CONTROL, [0, 0, 0, 0, 1, 0, 0]),
         ):
             body: dict[str, Any] = {
-                "target_system": 1,
+                "target_system": self.sysid,
                 "target_component": target,
                 "command": cmd,
                 "confirmation": 0,
@@ -1172,7 +1188,7 @@ class _Flight:
                 message_name="COMMAND_LONG",
                 system_id=0,
                 component_id=0,
-                target_system_id=1,
+                target_system_id=self.sysid,
                 target_component_id=target,
                 fields_json=json.dumps(body),
             )
@@ -1470,6 +1486,8 @@ class _Flight:
                 sigint = True
         if opts.progress:
             self.progress = _ProgressDisplay(self.plan)
+        with contextlib.suppress(Exception):
+            self.sysid = int(await ex.link.system.get_system_id())
         tasks = [asyncio.create_task(self._consume(g, h)) for g, h in streams]
         tasks.append(asyncio.create_task(self._sampler()))
         try:
@@ -1484,6 +1502,7 @@ class _Flight:
                 self.progress.stop()
             if sigint:
                 loop.remove_signal_handler(signal.SIGINT)
+            tasks.extend(self.trigger_tasks)
             for t in tasks:
                 t.cancel()
             for t in tasks:

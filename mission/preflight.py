@@ -50,13 +50,27 @@ def distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: floa
     return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))
 
 
+DEFAULT_ENDURANCE_S = 1200.0
+DEFAULT_RESERVE_PCT = 20.0
+
+
 @dataclass(frozen=True)
 class PreflightLimits:
-    """Thresholds of the checks (user-settable)."""
+    """Thresholds of the checks (user-settable). `endurance_s` (flight time of a full battery,
+    used unless the vehicle reports its own estimate) and `battery_reserve_pct`: None = the
+    mission's planning values (its endurance_s / reserve_fraction), else the defaults."""
 
     max_home_offset_m: float = 10.0
-    battery_reserve_pct: float = 20.0
-    endurance_s: float = 1200.0  # flight time of a full battery, used unless the vehicle says
+    battery_reserve_pct: float | None = None
+    endurance_s: float | None = None
+
+    @property
+    def reserve_pct(self) -> float:
+        return DEFAULT_RESERVE_PCT if self.battery_reserve_pct is None else self.battery_reserve_pct
+
+    @property
+    def endurance(self) -> float:
+        return DEFAULT_ENDURANCE_S if self.endurance_s is None else self.endurance_s
 
 
 @dataclass(frozen=True)
@@ -139,7 +153,7 @@ def battery_needed_pct(
     t_rem = status.battery_time_remaining_s
     if t_rem is not None and math.isfinite(t_rem) and t_rem > 0 and status.battery_pct > 0:
         return time_s / t_rem * status.battery_pct
-    return time_s / limits.endurance_s * 100.0
+    return time_s / limits.endurance * 100.0
 
 
 def evaluate_preflight(
@@ -173,9 +187,9 @@ def evaluate_preflight(
         checks.append(
             Check(
                 "battery",
-                after >= limits.battery_reserve_pct,
+                after >= limits.reserve_pct,
                 f"sortie needs ~{needed:.0f}% battery ({time_s:.0f} s), vehicle has"
-                f" {status.battery_pct:.0f}%, reserve {limits.battery_reserve_pct:g}%",
+                f" {status.battery_pct:.0f}%, reserve {limits.reserve_pct:g}%",
             )
         )
     if status.max_alt_rel_m is not None:

@@ -9,6 +9,7 @@ the local frame (what every later stage checks collisions against).
 from __future__ import annotations
 
 import logging
+import resource
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -85,10 +86,11 @@ class PlanParams:
 
 
 class StageTimer:
-    """Wall-clock seconds per named stage."""
+    """Wall-clock seconds per named stage, and the process's peak RSS (MiB) at each stage's end."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
+        self.peak_rss_mib: dict[str, float] = {}
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -97,6 +99,9 @@ class StageTimer:
             yield
         finally:
             self.seconds[name] = round(time.perf_counter() - t0, 3)
+            self.peak_rss_mib[name] = round(
+                resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+            )
 
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
@@ -252,7 +257,9 @@ def plan_viewpoints(
         "reconstructed_by_condition2_pct": round(
             100.0 * np.count_nonzero(rec == 2) / max(n_recable, 1), 2
         ),
-        "min_overlap_with_earlier": round(float(np.nanmin(sel.overlap_with_earlier, initial=1.0)), 4),
+        "min_overlap_with_earlier": round(
+            float(np.nanmin(sel.overlap_with_earlier, initial=1.0)), 4
+        ),
         "image_blocks": int(sel.block.max(initial=0)) + 1,
         "stop_reason": sel.stop_reason,
         "stage_seconds": timer.seconds,

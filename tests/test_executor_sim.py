@@ -154,8 +154,12 @@ def test_preflight_refuses_low_battery_and_limits(mission: Path, tmp_path: Path)
     with simulator(mission, params={"GF_MAX_VER_DIST": 5.0}) as (_sim, url):
         with pytest.raises(PreflightError, match="limit 5 m"):
             fly(mission, url, tmp_path / "alt.jsonl")
+        _sim.call(lambda v: v.ap.battery.set_remaining(0.25))
+        time.sleep(0.5)  # the next BATTERY_STATUS
         with pytest.raises(PreflightError, match="battery"):
-            fly(mission, url, tmp_path / "bat.jsonl", limits=PreflightLimits(endurance_s=100.0))
+            fly(
+                mission, url, tmp_path / "bat.jsonl", limits=PreflightLimits(max_home_offset_m=10.0)
+            )
 
 
 def test_rejected_item_is_named(tmp_path: Path) -> None:
@@ -239,7 +243,7 @@ def test_silent_camera_falls_back_to_direct_trigger(mission: Path, tmp_path: Pat
 
 def test_kill_9_mid_flight_leaves_readable_log(mission: Path, tmp_path: Path) -> None:
     log_path = tmp_path / "killed.jsonl"
-    with simulator(mission) as (_sim, url):
+    with simulator(mission) as (sim, url):
         port = url.rsplit(":", 1)[1]
         proc = subprocess.Popen(
             [sys.executable, "-m", "pnd_fly.cli", "execute", str(mission), "--udp", f"127.0.0.1:{port}",
@@ -255,11 +259,18 @@ def test_kill_9_mid_flight_leaves_readable_log(mission: Path, tmp_path: Path) ->
         finally:
             os.kill(proc.pid, 9)
             proc.wait(timeout=10)
-    log = read_flight_log(log_path)
-    assert not log.complete
-    assert len(log.of_type("capture")) >= 2
-    assert len(log.of_type("telemetry")) > 5
-    assert log.header["viewpoints"]
+        log = read_flight_log(log_path)
+        assert not log.complete
+        assert len(log.of_type("capture")) >= 2
+        assert len(log.of_type("telemetry")) > 5
+        assert log.header["viewpoints"]
+        # the vehicle flies on alone and lands; a resume re-flies what the log lacks
+        t_end = time.monotonic() + 30.0
+        while sim.call(lambda v: v.ap.armed) and time.monotonic() < t_end:
+            time.sleep(0.1)
+        res = resume(mission, url, log_path)
+        assert res.status == "completed"
+    assert read_flight_log(log_path).captured_ids() == {100, 101, 102, 103, 104, 105}
 
 
 def test_cli_no_autopilot_is_a_clear_error(

@@ -79,7 +79,11 @@ def run(args: argparse.Namespace) -> int:
     from pnd_fly.mission.preflight import PreflightLimits
 
     url = mavsdk_url(args.connection)
-    if args.endurance <= 0 or args.capture_timeout <= 0 or args.connect_timeout <= 0:
+    if (
+        (args.endurance is not None and args.endurance <= 0)
+        or args.capture_timeout <= 0
+        or args.connect_timeout <= 0
+    ):
         raise InputError("--endurance, --capture-timeout and --connect-timeout must be > 0")
     sorties = sortie_indices(args.mission_dir) if args.all else [args.sortie or 1]
     options = ExecuteOptions(
@@ -87,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         limits=PreflightLimits(
             max_home_offset_m=args.max_home_offset,
             battery_reserve_pct=args.battery_reserve,
-            endurance_s=args.endurance * 60.0,
+            endurance_s=None if args.endurance is None else args.endurance * 60.0,
         ),
         capture_timeout_s=args.capture_timeout,
         fallback_trigger=not args.no_fallback,
