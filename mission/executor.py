@@ -16,6 +16,9 @@ DO_DIGICAM_CONTROL) at every viewpoint reached. Link loss is waited out (events 
 `link_restored` mark the gap); the vehicle's own return (battery failsafe) ends the flight with
 status "battery_rtl" and the remaining viewpoints in the end record, ready for `--resume`.
 Ctrl-C (when `handle_sigint`) asks the vehicle to hold, then offers return, continue or land.
+
+The plan itself (items, viewpoints, integrity comparison) is `pnd_fly.mission.flightplan`;
+resume plans are `pnd_fly.mission.resume`; preflight checks `pnd_fly.mission.preflight`.
 """
 
 from __future__ import annotations
@@ -31,13 +34,25 @@ import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Coroutine, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
-from pnd_fly.errors import InputError, PreflightError, VehicleError
+from pnd_fly.errors import PreflightError, VehicleError
 from pnd_fly.mission.connection import Link, connect
 from pnd_fly.mission.flightlog import FlightLogWriter
+from pnd_fly.mission.flightplan import (
+    CMD_DO_DIGICAM_CONTROL,
+    CMD_IMAGE_START_CAPTURE,
+    CMD_NAV_LAND,
+    CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_MISSION_RESULT,
+    FlightPlan,
+    compare_items,
+    format_params,
+    launch_h_ellipsoid_m,
+    load_flight_plan,
+)
 from pnd_fly.mission.preflight import (
     PreflightLimits,
     PreflightReport,
@@ -46,50 +61,8 @@ from pnd_fly.mission.preflight import (
     read_vehicle_status,
 )
 
-if TYPE_CHECKING:
-    from pnd_fly.georef import Georef
-
 log = logging.getLogger(__name__)
 T = TypeVar("T")
-
-CMD_NAV_WAYPOINT = 16
-CMD_NAV_RETURN_TO_LAUNCH = 20
-CMD_NAV_LAND = 21
-CMD_NAV_TAKEOFF = 22
-CMD_DO_DIGICAM_CONTROL = 203
-CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
-CMD_IMAGE_START_CAPTURE = 2000
-COMMAND_NAMES = {
-    16: "NAV_WAYPOINT",
-    20: "NAV_RETURN_TO_LAUNCH",
-    21: "NAV_LAND",
-    22: "NAV_TAKEOFF",
-    93: "NAV_DELAY",
-    178: "DO_CHANGE_SPEED",
-    203: "DO_DIGICAM_CONTROL",
-    1000: "DO_GIMBAL_MANAGER_PITCHYAW",
-    1001: "DO_GIMBAL_MANAGER_CONFIGURE",
-    2000: "IMAGE_START_CAPTURE",
-}
-MAV_MISSION_RESULT = {
-    0: "ACCEPTED",
-    1: "ERROR",
-    2: "UNSUPPORTED_FRAME",
-    3: "UNSUPPORTED",
-    4: "NO_SPACE",
-    5: "INVALID",
-    6: "INVALID_PARAM1",
-    7: "INVALID_PARAM2",
-    8: "INVALID_PARAM3",
-    9: "INVALID_PARAM4",
-    10: "INVALID_PARAM5_X",
-    11: "INVALID_PARAM6_Y",
-    12: "INVALID_PARAM7",
-    13: "INVALID_SEQUENCE",
-    14: "DENIED",
-    15: "OPERATION_CANCELLED",
-}
-GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
 MAV_AUTOPILOT_INVALID = 8
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 NOT_AUTOPILOT_TYPES = (
@@ -100,296 +73,6 @@ NOT_AUTOPILOT_TYPES = (
     30,
     31,
 )  # GCS, onboard controller, gimbal, ADSB, camera, charging
-
-
-# ----------------------------------------------------------------------------- the plan
-
-
-@dataclass(frozen=True)
-class PlanItem:
-    """One MAVLink mission item as planned: params[4:6] are lat/lon (deg) in global frames."""
-
-    seq: int
-    command: int
-    frame: int
-    params: tuple[float, float, float, float, float, float, float]
-    autocontinue: bool = True
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "seq": self.seq,
-            "command": self.command,
-            "frame": self.frame,
-            "params": list(self.params),
-            "autocontinue": self.autocontinue,
-        }
-
-    @classmethod
-    def from_any(cls, item: Any) -> PlanItem:
-        """From the mission file's item (object or dict with seq, command, frame and params
-        as a 7-list or param1..param7; QGC's `autoContinue` accepted)."""
-
-        def get(name: str, default: Any = None) -> Any:
-            if isinstance(item, dict):
-                return item.get(name, default)
-            return getattr(item, name, default)
-
-        params = get("params")
-        if params is None:
-            params = [get(f"param{i}", 0.0) for i in range(1, 8)]
-        values = tuple(math.nan if p is None else float(p) for p in params)
-        if len(values) != 7:
-            raise InputError(f"mission item {get('seq')}: expected 7 params, got {len(values)}")
-        auto = get("autocontinue", get("autoContinue", True))
-        return cls(
-            seq=int(get("seq")),
-            command=int(get("command")),
-            frame=int(get("frame")),
-            params=values,
-            autocontinue=bool(auto),
-        )
-
-    def to_mavsdk(self, current: bool = False) -> Any:
-        """The `mission_raw.MissionItem` (MISSION_ITEM_INT) for this item."""
-        from mavsdk.plugins.mission_raw import MissionItem
-
-        p = self.params
-        if self.frame in GLOBAL_FRAMES:
-            x, y = round(_finite(p[4]) * 1e7), round(_finite(p[5]) * 1e7)
-        else:
-            x, y = int(_finite(p[4])), int(_finite(p[5]))
-        return MissionItem(
-            seq=self.seq,
-            frame=self.frame,
-            command=self.command,
-            current=1 if current else 0,
-            autocontinue=1 if self.autocontinue else 0,
-            param1=p[0],
-            param2=p[1],
-            param3=p[2],
-            param4=p[3],
-            x=x,
-            y=y,
-            z=p[6],
-            mission_type=0,
-        )
-
-    @property
-    def name(self) -> str:
-        return COMMAND_NAMES.get(self.command, str(self.command))
-
-
-def _fmt_params(params: Sequence[float]) -> str:
-    return "[" + ", ".join(f"{p:.7g}" for p in params) + "]"
-
-
-def _finite(v: float) -> float:
-    return v if math.isfinite(v) else 0.0
-
-
-@dataclass(frozen=True)
-class PlannedViewpoint:
-    """A viewpoint of the flight plan as the log header records it."""
-
-    id: int
-    position_local_m: tuple[float, float, float]
-    lat_deg: float
-    lon_deg: float
-    alt_rel_m: float
-    heading_deg: float
-    gimbal_pitch_deg: float
-    capture_seq: int
-    waypoint_seq: int
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "id": self.id,
-            "position_local_m": [round(v, 4) for v in self.position_local_m],
-            "lat_deg": self.lat_deg,
-            "lon_deg": self.lon_deg,
-            "alt_rel_m": round(self.alt_rel_m, 4),
-            "heading_deg": round(self.heading_deg, 4),
-            "gimbal_pitch_deg": round(self.gimbal_pitch_deg, 4),
-            "capture_seq": self.capture_seq,
-            "waypoint_seq": self.waypoint_seq,
-        }
-
-
-@dataclass(frozen=True)
-class FlightPlan:
-    """What the executor flies: one sortie (or the reduced sortie of a resume)."""
-
-    mission_dir: Path
-    sortie: int
-    items: tuple[PlanItem, ...]
-    viewpoints: tuple[PlannedViewpoint, ...]  # in flight order
-    time_s: float
-    max_alt_rel_m: float
-    max_distance_m: float
-    launch_local_m: tuple[float, float, float]
-    launch_lat_deg: float
-    launch_lon_deg: float
-    georef: Georef | None = None
-    margin_m: float | None = None
-    plan_file: str | None = None
-    resume_of: str | None = None  # the log a resumed flight continues
-    direct_trigger: bool = False  # start in fallback mode (the camera is known not to report)
-    endurance_s: float | None = None  # the planner's battery endurance (mission parameters)
-    reserve_fraction: float | None = None
-
-    @property
-    def ids(self) -> tuple[int, ...]:
-        return tuple(v.id for v in self.viewpoints)
-
-    def viewpoint(self, vid: int) -> PlannedViewpoint:
-        for v in self.viewpoints:
-            if v.id == vid:
-                return v
-        raise KeyError(vid)
-
-
-def _launch_h_ellipsoid_m(georef: Georef, launch_local_m: Sequence[float]) -> float:
-    return float(georef.wgs84_from_local(np.asarray([launch_local_m], dtype=float))[0, 2])
-
-
-def load_flight_plan(mission_dir: str | Path, sortie: int = 1) -> FlightPlan:
-    """Read mission.json (and viewpoints.json next to it) and make the plan of sortie `sortie`
-    (1-based). Raises `InputError` for a missing sortie or inconsistent files."""
-    from pnd_fly.mission.missionfile import Mission
-    from pnd_fly.planner.viewpoints import ViewpointSet
-
-    mission_dir = Path(mission_dir)
-    mission_path = mission_dir / "mission.json"
-    mission = Mission.load(mission_path)
-    sorties = list(mission.sorties)
-    chosen = [s for s in sorties if int(s.index) == int(sortie)]
-    if not chosen:
-        raise InputError(
-            f"no sortie {sortie} (the mission has {len(sorties)}: 1..{len(sorties)})", mission_path
-        )
-    s = chosen[0]
-    vp_path = mission_dir / "viewpoints.json"
-    vset = ViewpointSet.load(vp_path) if vp_path.exists() else None
-    by_id = vset.by_id() if vset is not None else {}
-    georef = getattr(mission, "georef", None) or (vset.georef if vset is not None else None)
-    items = tuple(PlanItem.from_any(it) for it in s.items)
-    by_seq = {it.seq: it for it in items}
-    if [it.seq for it in items] != list(range(len(items))):
-        raise InputError(f"sortie {sortie}: item seqs are not 0..{len(items) - 1}", mission_path)
-    capture_seq = {int(k): int(v) for k, v in dict(s.capture_seq).items()}
-    waypoint_seq = {int(k): int(v) for k, v in dict(s.waypoint_seq).items()}
-    launch_local = tuple(float(v) for v in mission.launch_local_m)
-    vps: list[PlannedViewpoint] = []
-    for vid in s.viewpoint_ids:
-        vid = int(vid)
-        if vid not in capture_seq or vid not in waypoint_seq:
-            raise InputError(
-                f"sortie {sortie}: viewpoint {vid} has no capture/waypoint seq", mission_path
-            )
-        wp = by_seq.get(waypoint_seq[vid])
-        cap = by_seq.get(capture_seq[vid])
-        if wp is None or cap is None or cap.command != CMD_IMAGE_START_CAPTURE:
-            raise InputError(
-                f"sortie {sortie}: viewpoint {vid}: bad capture/waypoint seq", mission_path
-            )
-        gimbal = next(
-            (
-                by_seq[q]
-                for q in range(wp.seq + 1, cap.seq)
-                if q in by_seq and by_seq[q].command == CMD_DO_GIMBAL_MANAGER_PITCHYAW
-            ),
-            None,
-        )
-        v = by_id.get(vid)
-        if v is not None:
-            pos = tuple(float(c) for c in v.position_local_m)
-            heading = v.heading_deg if v.heading_deg is not None else wp.params[3]
-            pitch = v.gimbal_pitch_deg
-        else:
-            pos = (math.nan, math.nan, math.nan)
-            if georef is not None:
-                h0 = _launch_h_ellipsoid_m(georef, launch_local)
-                loc = georef.local_from_wgs84(
-                    np.array([[wp.params[4], wp.params[5], h0 + wp.params[6]]])
-                )[0]
-                pos = (float(loc[0]), float(loc[1]), launch_local[2] + wp.params[6])
-            heading = wp.params[3]
-            pitch = gimbal.params[0] if gimbal is not None else math.nan
-        vps.append(
-            PlannedViewpoint(
-                id=vid,
-                position_local_m=pos,  # type: ignore[arg-type]
-                lat_deg=wp.params[4],
-                lon_deg=wp.params[5],
-                alt_rel_m=wp.params[6],
-                heading_deg=float(heading),
-                gimbal_pitch_deg=float(pitch),
-                capture_seq=capture_seq[vid],
-                waypoint_seq=waypoint_seq[vid],
-            )
-        )
-    margin = None
-    for src in (getattr(mission, "parameters", None), vset.parameters if vset else None):
-        if isinstance(src, dict) and isinstance(src.get("margin_m"), int | float):
-            margin = float(src["margin_m"])
-            break
-    if margin is None and isinstance(getattr(mission, "margin_m", None), int | float):
-        margin = float(mission.margin_m)
-    params = mission.parameters if isinstance(mission.parameters, dict) else {}
-    endurance = params.get("endurance_s")
-    reserve = params.get("reserve_fraction")
-    return FlightPlan(
-        endurance_s=float(endurance) if isinstance(endurance, int | float) else None,
-        reserve_fraction=float(reserve) if isinstance(reserve, int | float) else None,
-        mission_dir=mission_dir,
-        sortie=int(s.index),
-        items=items,
-        viewpoints=tuple(vps),
-        time_s=float(s.time_s),
-        max_alt_rel_m=float(s.max_alt_rel_m),
-        max_distance_m=float(s.max_distance_m),
-        launch_local_m=launch_local,  # type: ignore[arg-type]
-        launch_lat_deg=float(mission.launch_lat_deg),
-        launch_lon_deg=float(mission.launch_lon_deg),
-        georef=georef,
-        margin_m=margin,
-        plan_file=getattr(s, "plan_file", None),
-    )
-
-
-def sortie_indices(mission_dir: str | Path) -> list[int]:
-    """1-based indices of the sorties in MISSION_DIR/mission.json."""
-    from pnd_fly.mission.missionfile import Mission
-
-    return [int(s.index) for s in Mission.load(Path(mission_dir) / "mission.json").sorties]
-
-
-# ----------------------------------------------------------------------------- integrity
-
-
-def compare_items(planned: Sequence[PlanItem], downloaded: Sequence[Any]) -> list[str]:
-    """Differences between the planned items and the `mission_raw.MissionItem`s downloaded back
-    (float32 tolerance for params and altitude, +-1 in degE7); empty when they agree."""
-    diffs: list[str] = []
-    if len(planned) != len(downloaded):
-        diffs.append(f"vehicle holds {len(downloaded)} items, {len(planned)} were uploaded")
-    for p, d in zip(planned, downloaded, strict=False):
-        ref = p.to_mavsdk()
-        where = f"item {p.seq} ({p.name})"
-        for name in ("seq", "command", "frame", "autocontinue"):
-            if int(getattr(ref, name)) != int(getattr(d, name)):
-                diffs.append(f"{where}: {name} {getattr(d, name)} != planned {getattr(ref, name)}")
-        for name in ("x", "y"):
-            if abs(int(getattr(ref, name)) - int(getattr(d, name))) > 1:
-                diffs.append(f"{where}: {name} {getattr(d, name)} != planned {getattr(ref, name)}")
-        for name in ("param1", "param2", "param3", "param4", "z"):
-            a, b = float(getattr(ref, name)), float(getattr(d, name))
-            if math.isnan(a) and math.isnan(b):
-                continue
-            if not (abs(a - b) <= 1e-4 + 1e-6 * abs(a)):
-                diffs.append(f"{where}: {name} {b:g} != planned {a:g}")
-    return diffs
-
 
 # ----------------------------------------------------------------------------- options/results
 
@@ -412,7 +95,8 @@ class ExecuteOptions:
     mode_confirm_timeout_s: float = 5.0
     start_attempts: int = 5
     start_retry_wait_s: float = 2.0
-    link_loss_timeout_s: float = 300.0
+    link_timeout_s: float = 2.0  # no message for this long = link lost
+    link_loss_timeout_s: float = 300.0  # give up waiting for the link after this long
     flight_timeout_s: float | None = None  # default: 3 x planned time + 120 s
     upload_attempts: int = 2
     progress: bool = False  # rich live display
@@ -491,7 +175,7 @@ class _Frames:
         self.h0: float | None = None
         self.geoid_m: float | None = None
         if self.georef is not None:
-            self.h0 = _launch_h_ellipsoid_m(self.georef, plan.launch_local_m)
+            self.h0 = launch_h_ellipsoid_m(self.georef, plan.launch_local_m)
             amsl = self.georef.amsl_from_local(self.launch[None, :])
             if amsl is not None:
                 self.geoid_m = self.h0 - float(np.asarray(amsl).reshape(-1)[0])
@@ -623,7 +307,7 @@ class Executor:
                         item = plan.items[seq]
                         msg = (
                             f"vehicle rejected mission item {seq} ({item.name}, frame "
-                            f"{item.frame}, params {_fmt_params(item.params)}): {reason}"
+                            f"{item.frame}, params {format_params(item.params)}): {reason}"
                         )
                     else:
                         msg = f"vehicle rejected the mission ({len(items)} items) before any item: {reason}"
@@ -826,6 +510,7 @@ class _Flight:
         self.link_lost_at: float | None = None
         self.max_seq = -1  # highest mission item seen current while flying
         self.link_gaps = 0
+        self.t_rx = time.monotonic()  # last message from the vehicle (mavlink_direct)
         self.trigger_tasks: set[asyncio.Task[None]] = set()
         self.sysid = 1
         self.silent_since = math.nan  # monotonic time of the last message before a gap
@@ -845,7 +530,9 @@ class _Flight:
         s = self.s
         s.lat_deg, s.lon_deg = p.latitude_deg, p.longitude_deg
         s.alt_amsl_m, s.alt_rel_m = p.absolute_altitude_m, p.relative_altitude_m
-        s.t_position = time.monotonic()
+        s.t_position = self.t_rx = time.monotonic()
+        if not s.connected:
+            self._on_connected(True)
 
     def _on_heading(self, h: Any) -> None:
         self.s.heading_deg = h.heading_deg
@@ -913,7 +600,7 @@ class _Flight:
             since = self.w.t_s() - (now - self.silent_since)
             self.w.event(
                 "link_lost",
-                "no heartbeat from the vehicle: waiting for the link",
+                f"nothing from the vehicle for {now - self.t_rx:.1f} s: waiting for the link",
                 since_t_s=round(since, 3),
             )
             log.warning(
@@ -935,6 +622,9 @@ class _Flight:
         self.w.event("status_text", text, severity=getattr(t.type, "name", str(t.type)))
 
     def _on_direct(self, msg: Any) -> None:
+        self.t_rx = time.monotonic()
+        if not self.s.connected:
+            self._on_connected(True)
         name = msg.message_name
         if name == "CAMERA_IMAGE_CAPTURED":
             self._on_image_captured(json.loads(msg.fields_json))
@@ -1068,6 +758,14 @@ class _Flight:
         index = int(f.get("image_index", -1))
         if index >= 0 and index in self.image_indices:
             return  # the same report on a second link
+        if self.image_indices and index > max(self.image_indices) + 1:
+            lost = list(range(max(self.image_indices) + 1, index))
+            self.w.event(
+                "capture_gap",
+                f"the camera took {len(lost)} image(s) this log never heard of (indices "
+                f"{lost[0]}..{lost[-1]}), e.g. during a link gap",
+                indices=lost[:1000],
+            )
         self.image_indices.add(index)
         self.capture_reports += 1
         success = int(f.get("capture_result", 1)) == 1
@@ -1251,7 +949,7 @@ class _Flight:
             next_t += period
             s = self.s
             now = time.monotonic()
-            if now - s.t_position < 1.0 and math.isfinite(s.lat_deg):
+            if now - s.t_position < max(2.0 * period, 0.3) and math.isfinite(s.lat_deg):
                 self.w.write(
                     "telemetry",
                     lat_deg=s.lat_deg,
@@ -1268,6 +966,8 @@ class _Flight:
                     in_air=s.in_air,
                     mission_seq=s.mission_seq,
                 )
+            if self.s.connected and now - self.t_rx > self.opts.link_timeout_s:
+                self._on_connected(False)
             self._check_capture_timeouts()
             if self.progress is not None:
                 self.progress.update(self)
@@ -1472,7 +1172,6 @@ class _Flight:
             (tel.subscribe_in_air(), self._on_in_air),
             (tel.subscribe_status_text(), self._on_status_text),
             (ex.mission_raw.subscribe_mission_progress(), self._on_progress),
-            (ex.link.system.is_connected_state(), self._on_connected),
             (ex.direct.subscribe_message("CAMERA_IMAGE_CAPTURED"), self._on_direct),
             (ex.direct.subscribe_message("SIM_STATE"), self._on_direct),
             (ex.direct.subscribe_message("MISSION_ITEM_REACHED"), self._on_direct),

@@ -38,7 +38,8 @@ class Candidates:
     triangle: np.ndarray  # (k,) index of the subdivided triangle each was made for
     distance_m: np.ndarray  # (k,) distance from its triangle centre
     n_total: int  # candidates before feasibility (one per triangle)
-    n_moved: int  # feasible candidates not at the nominal distance d
+    n_moved: int  # kept candidates not at the nominal distance d
+    n_feasible: int  # feasible candidates before thinning
     dropped: dict[str, int]  # reasons -> counts
 
     def __len__(self) -> int:
@@ -78,12 +79,14 @@ def place_candidates(
     steps: int = 24,
     intersector=None,
     smoothing_m: float = 0.0,
+    spacing_m: float = 0.0,
 ) -> Candidates:
     """Place and filter one candidate per triangle of `sub` (the subdivided mesh).
 
     mesh: the validated original mesh (ray casting); sub: its subdivision (triangle samples).
     smoothing_m > 0 places candidates along normals smoothed over that radius instead of the
     exact face normals (a departure from the paper for meshes with sharp edges; see README).
+    spacing_m > 0 thins near-duplicate candidates (see README).
     """
     centres = sub.triangles_center
     normals = smoothed_normals(sub, smoothing_m)
@@ -127,6 +130,25 @@ def place_candidates(
 
     keep = idx[any_ok]
     t = grid[best[any_ok]]
+    n_feasible = len(keep)
+    if spacing_m > 0 and len(keep):
+        # Thinning: of the candidates in one `spacing_m` cell whose viewing directions agree
+        # within the angle the cell subtends at distance d, keep the one closest to d (first
+        # triangle on ties). Such candidates fall in the same histogram bins of every triangle.
+        pos = centres[keep] + t[:, None] * normals[keep]
+        step = max(spacing_m / distance_m, 1e-3)  # rad
+        look_yaw, look_pitch = yaw[keep], pitch[keep]
+        key = np.column_stack(
+            [
+                np.floor(pos / spacing_m).astype(np.int64),
+                np.floor(look_pitch / step).astype(np.int64),
+                np.floor(np.cos(look_pitch) * look_yaw / step).astype(np.int64),
+            ]
+        )
+        rank = np.lexsort((keep, np.abs(t - distance_m)))
+        _, first = np.unique(key[rank], axis=0, return_index=True)
+        chosen = np.sort(rank[first])
+        keep, t = keep[chosen], t[chosen]
     # Spatially coherent order (by view direction class, then 6 m cells): nearby cameras with
     # similar views end up in one visibility chunk, which makes block culling effective.
     pos = centres[keep] + t[:, None] * normals[keep]
@@ -147,5 +169,6 @@ def place_candidates(
         distance_m=t,
         n_total=n,
         n_moved=int(np.sum(np.abs(t - distance_m) > 1e-9)),
+        n_feasible=n_feasible,
         dropped=dropped,
     )

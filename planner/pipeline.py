@@ -9,6 +9,7 @@ the local frame (what every later stage checks collisions against).
 from __future__ import annotations
 
 import logging
+import os
 import resource
 import time
 from collections.abc import Callable, Iterator
@@ -64,6 +65,7 @@ class PlanParams:
     scale: float = 1.0
     orbit_overlap: float = 0.7
     normal_smoothing_m: float = 1.0  # candidates follow normals smoothed over this radius
+    candidate_spacing: float = 0.05  # thin candidates closer than this fraction of d (0: keep all)
     new_blocks: bool = True  # start a new image block when the overlap chain cannot go on
 
     def validate(self) -> None:
@@ -105,6 +107,17 @@ class StageTimer:
 
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
+
+BYTES_PER_PAIR = 90  # measured peak of visibility + histograms + selection per visible pair
+
+
+def pair_budget(fraction: float = 0.7) -> int | None:
+    """How many camera-triangle pairs fit in `fraction` of the available memory (Linux)."""
+    try:
+        available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+    return int(fraction * available / BYTES_PER_PAIR)
 
 
 def plan_viewpoints(
@@ -166,6 +179,7 @@ def plan_viewpoints(
             params.gsd_max_factor,
             intersector=intersector,
             smoothing_m=params.normal_smoothing_m,
+            spacing_m=params.candidate_spacing * d,
         )
     if len(c) == 0:
         raise PlanningError(
@@ -193,6 +207,7 @@ def plan_viewpoints(
             params.gsd_max_factor * params.gsd_m,
             progress=vis_progress,
             intersector=intersector,
+            max_pairs=pair_budget(),
         )
         del t_ray
     with timer.stage("clustering"):
@@ -240,7 +255,8 @@ def plan_viewpoints(
         "distance_m": d,
         "triangles": n_tris,
         "candidates": c.n_total,
-        "feasible": len(c),
+        "feasible": c.n_feasible,
+        "candidates_kept": len(c),
         "moved": c.n_moved,
         "dropped": c.dropped,
         "visibility_pairs": n_pairs,

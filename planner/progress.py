@@ -61,6 +61,24 @@ def print_summary(summary: dict[str, Any], out_dir: str) -> None:
             table.add_row(label, str(summary[key]))
     for stage, s in summary.get("stage_seconds", {}).items():
         table.add_row(f"  {stage} (s)", str(s))
-    if "mission" in summary:
-        table.add_row("mission", str(summary["mission"]))
+    mission = summary.get("mission")
+    if isinstance(mission, dict):
+        labels = {
+            "sorties": "sorties",
+            "length_m": "path length (m)",
+            "time_min": "flight time (min)",
+            "detour_legs": "detour legs",
+            "blocked_pairs": "blocked viewpoint pairs",
+            "improvement_over_greedy_pct": "tour improvement over greedy (%)",
+            "launch_local_m": "launch point (local m)",
+        }
+        for key, label in labels.items():
+            if key in mission:
+                table.add_row(label, str(mission[key]))
+        for i, sortie in enumerate(mission.get("per_sortie", []), 1):
+            table.add_row(
+                f"  sortie {i}",
+                f"{sortie.get('plan_file')}: {sortie.get('viewpoints')} photos, "
+                f"{sortie.get('length_m')} m, {sortie.get('time_min')} min",
+            )
     Console().print(table)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from pnd_fly.errors import PlanningError
 from pnd_fly.planner.camera import Camera
 
 RAY_EPS_M = 0.01  # ray origins are lifted this far off the surface along the normal
@@ -169,6 +170,7 @@ def visible_pairs(
     progress: Callable[[int], None] | None = None,
     intersector=None,
     block_m: float = 3.0,
+    max_pairs: int | None = None,
 ) -> Pairs:
     """All (camera, triangle) pairs where camera k sees centre t: it projects inside the
     image, lies in front of the camera, the angle between the triangle normal and the ray to the
@@ -179,7 +181,8 @@ def visible_pairs(
     across) that no camera of the chunk can see are culled conservatively, the remaining
     (camera x triangle) block is tested densely with BLAS products, and the survivors are ray
     cast. Spatially coherent camera order (nearby cameras in one chunk) makes culling effective,
-    so the cost grows about linearly with the scene.
+    so the cost grows about linearly with the scene. More than `max_pairs` visible pairs raise
+    `PlanningError` (the memory guard), before the machine runs out of memory.
 
     centres, normals: (n, 3) triangle centres and unit outward normals (local).
     positions: (k, 3); R_world_from_cam: (k, 3, 3).
@@ -192,7 +195,7 @@ def visible_pairs(
     max_depth = max_gsd_m * camera.fx_px
     blocks = Blocks.build(centres, normals, block_m)
     parts: list[tuple[np.ndarray, ...]] = []
-    n_rays = 0
+    n_rays = n_pairs = 0
     intersector = intersector or embree_intersector(mesh)
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
     half_w, half_h = 0.5 * camera.width_px, 0.5 * camera.height_px
@@ -240,6 +243,13 @@ def visible_pairs(
         angle = np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32)
         n_rays += len(ci)
         clear = segment_clear(mesh, centres[ti], normals[ti], C[ci], intersector)
+        n_pairs += int(clear.sum())
+        if max_pairs is not None and n_pairs > max_pairs:
+            raise PlanningError(
+                f"more than {max_pairs:,} camera-triangle pairs after {start + c} of "
+                f"{len(positions)} cameras: too large for this machine's memory; "
+                "raise --r (coarser subdivision) or --gsd"
+            )
         parts.append(
             (
                 (ci[clear] + start).astype(np.int32),

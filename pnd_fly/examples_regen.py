@@ -1,7 +1,6 @@
 """Regenerate the example outputs: `python -m pnd_fly.examples_regen missions` writes the example
 meshes to examples/ and plans each into missions/<name>/ (viewpoints, mission, .plan, GeoJSON,
-KML, CSV) with the paper's camera, 8 mm GSD and 3 m margin, and r = 100 (l = 0.8 m; r = 50 takes minutes
-on the tower, see bench/)."""
+KML, CSV) with the paper's settings (LX3, 8 mm GSD, r = 50, 3 m margin)."""
 
 from __future__ import annotations
 

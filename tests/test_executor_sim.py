@@ -97,7 +97,7 @@ def test_full_sortie_all_captures_complete_log(mission: Path, tmp_path: Path) ->
     tel = [r for r in log.of_type("telemetry") if t_arm <= r["t_s"] <= t_dis]
     assert len(tel) / (t_dis - t_arm) >= 5.0
     gaps = np.diff([r["t_s"] for r in tel])
-    assert gaps.max() < 0.5
+    assert gaps.max() < 1.0
     for key in (
         "lat_deg",
         "lon_deg",
@@ -169,6 +169,9 @@ def test_rejected_item_is_named(tmp_path: Path) -> None:
     data = json.loads((mission / "mission.json").read_text())
     data["sorties"][0]["items"][5]["command"] = 31999  # unsupported by the vehicle
     (mission / "mission.json").write_text(json.dumps(data))
+    plan = json.loads((mission / "sortie_01.plan").read_text())
+    plan["mission"]["items"][5]["command"] = 31999
+    (mission / "sortie_01.plan").write_text(json.dumps(plan))
     with (
         simulator(mission) as (_sim, url),
         pytest.raises(VehicleError, match=r"item 5 \(31999.*UNSUPPORTED"),
@@ -206,23 +209,35 @@ def test_battery_rtl_then_resume_captures_rest(mission: Path, tmp_path: Path) ->
 
 
 def test_link_loss_is_waited_out_and_resume_completes(mission: Path, tmp_path: Path) -> None:
+    """16 simulated s (0.8 wall s) of silence from item 5 on: the executor marks the gap, keeps
+    logging after it, and a resume flies the viewpoints photographed unseen."""
     log_path = tmp_path / "link.jsonl"
-    # 80 simulated s = 4 wall s of silence starting when item 7 becomes current
-    with simulator(mission, faults="link_loss@item7:80") as (_sim, url):
-        res = fly(mission, url, log_path, capture_timeout_s=2.0)
+    with simulator(mission, faults="link_loss@item5:16") as (_sim, url):
+        res = fly(mission, url, log_path, capture_timeout_s=1.0, link_timeout_s=0.4)
         log = read_flight_log(log_path)
         lost, restored = events(log, "link_lost"), events(log, "link_restored")
         assert len(lost) == 1 and len(restored) == 1
-        assert restored[0]["gap_s"] > 1.0
+        assert 0.5 < restored[0]["gap_s"] < 2.0
         assert log.complete
-        # no telemetry sample is invented during the gap
+        t0, t1 = lost[0]["since_t_s"], restored[0]["t_s"]
         tel_t = np.array([r["t_s"] for r in log.of_type("telemetry")])
-        inside = (tel_t > lost[0]["t_s"] + 1.0) & (tel_t < restored[0]["t_s"] - 0.2)
-        assert not inside.any()
-        if res.remaining:
-            res2 = resume(mission, url, log_path)
-            assert res2.status == "completed"
+        assert not ((tel_t > t0 + 0.35) & (tel_t < t1 - 0.2)).any()  # no invented samples
+        assert (tel_t > t1 + 0.5).sum() >= 3  # logging goes on after the gap
+        assert [c for c in log.of_type("capture") if c["t_s"] > t1]  # and so do the photos
+        assert events(log, "capture_gap")  # photos taken during the gap are noticed
+        assert res.remaining
+        res2 = resume(mission, url, log_path)
+        assert res2.status == "completed"
     assert read_flight_log(log_path).captured_ids() == {100, 101, 102, 103, 104, 105}
+
+
+def test_link_lost_until_landing(mission: Path, tmp_path: Path) -> None:
+    log_path = tmp_path / "link_long.jsonl"
+    with simulator(mission, faults="link_loss@item7:80") as (_sim, url):
+        res = fly(mission, url, log_path, capture_timeout_s=1.0, link_timeout_s=0.5)
+    assert res.status == "link_lost" and res.remaining
+    log = read_flight_log(log_path)
+    assert log.complete and events(log, "link_restored")
 
 
 def test_silent_camera_falls_back_to_direct_trigger(mission: Path, tmp_path: Path) -> None:

@@ -6,12 +6,13 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pnd_fly.errors import InputError, PreflightError
 from pnd_fly.mission.connection import free_udp_port, mavsdk_url
-from pnd_fly.mission.executor import FlightPlan, PlanItem, PlannedViewpoint, compare_items
 from pnd_fly.mission.flightlog import FlightLogWriter, read_flight_log
+from pnd_fly.mission.flightplan import FlightPlan, PlanItem, PlannedViewpoint, compare_items
 from pnd_fly.mission.preflight import (
     PreflightLimits,
     VehicleStatus,
@@ -220,3 +221,29 @@ def test_remaining_from_log(tmp_path: Path) -> None:
     assert captured_ids(log, 1) == {10}
     assert captured_ids(log) == {10, 12}
     assert remaining_ids(replace(plan, sortie=1), log) == [11, 12, 13]
+
+
+def test_load_flight_plan_and_plan_file_check(tmp_path: Path) -> None:
+    import json
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from executor_missions import write_circle_mission
+
+    from pnd_fly.mission.flightplan import load_flight_plan
+
+    d = write_circle_mission(tmp_path / "m", n=4)
+    plan = load_flight_plan(d, 1)
+    assert plan.ids == (100, 101, 102, 103) and len(plan.items) == 14
+    assert plan.georef is not None and plan.margin_m == 2.0
+    for v in plan.viewpoints:
+        assert plan.items[v.capture_seq].command == 2000
+        assert np.linalg.norm(np.hypot(*v.position_local_m[:2]) - 12.0) < 0.01  # on the circle
+        assert v.position_local_m[2] == pytest.approx(8.0, abs=1e-3)
+    with pytest.raises(InputError, match="no sortie 2"):
+        load_flight_plan(d, 2)
+    data = json.loads((d / "sortie_01.plan").read_text())
+    data["mission"]["items"][2]["params"][0] = -45.0  # edited in QGroundControl
+    (d / "sortie_01.plan").write_text(json.dumps(data))
+    with pytest.raises(InputError, match=r"item 2 \(DO_GIMBAL_MANAGER_PITCHYAW\) differs"):
+        load_flight_plan(d, 1)

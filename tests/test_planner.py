@@ -257,3 +257,17 @@ def test_two_buildings_get_two_image_blocks():
     assert (xs < 40).any() and (xs > 40).any()
     _, single = plan_viewpoints(m, load_camera("lx3"), replace(params, new_blocks=False))
     assert single["image_blocks"] == 1 and single["reconstructed_pct"] < 60.0
+
+
+def test_memory_guard_refuses_with_advice():
+    from pnd_fly.errors import PlanningError
+
+    m, _ = meshmod.validate_mesh(small_building())
+    sub, _ = meshmod.subdivide(m, 0.8)
+    cam = load_camera("lx3")
+    c = candidates.place_candidates(m, sub, cam, 10.0, 3.0, 0.0, 2.0)
+    with pytest.raises(PlanningError, match="--r"):
+        visibility.visible_pairs(
+            m, sub.triangles_center, sub.face_normals, c.positions, c.R_world_from_cam, cam,
+            np.radians(40), 1.0, max_pairs=10,
+        )

@@ -41,16 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--battery-reserve",
         type=float,
-        default=20.0,
+        default=None,
         metavar="PCT",
-        help="battery kept in reserve (%%)",
+        help="battery kept in reserve, %% (default: the mission's planning reserve, else 20)",
     )
     parser.add_argument(
         "--endurance",
         type=float,
-        default=20.0,
+        default=None,
         metavar="MIN",
-        help="flight time of a full battery (min)",
+        help="flight time of a full battery, min (default: the mission's, else 20)",
     )
     parser.add_argument(
         "--capture-timeout",
@@ -75,7 +75,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pnd_fly.errors import InputError
     from pnd_fly.mission.connection import mavsdk_url
-    from pnd_fly.mission.executor import ExecuteOptions, execute, sortie_indices
+    from pnd_fly.mission.executor import ExecuteOptions, execute
+    from pnd_fly.mission.flightplan import sortie_indices
     from pnd_fly.mission.preflight import PreflightLimits
 
     url = mavsdk_url(args.connection)

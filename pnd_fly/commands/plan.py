@@ -102,6 +102,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="multiply mesh coordinates (0.001 for millimetres)",
     )
     parser.add_argument(
+        "--candidate-spacing",
+        type=float,
+        default=d.candidate_spacing,
+        help="thin candidates closer than this fraction of the camera distance (0: keep all; default %(default)s)",
+    )
+    parser.add_argument(
         "--single-block",
         action="store_true",
         help="stop when the overlap chain breaks instead of starting a new image block (paper)",
@@ -135,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         scale=args.scale,
         new_blocks=not args.single_block,
+        candidate_spacing=args.candidate_spacing,
     )
     params.validate()
     camera = load_camera(args.camera)
