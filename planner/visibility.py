@@ -265,11 +265,11 @@ def visible_pairs(
     if not parts:
         i, f = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
         return Pairs(i, i, f, f, f, f, n_rays)
-    fields: list[list[np.ndarray]] = [list(f) for f in zip(*parts, strict=True)]
+    fields: list[list[np.ndarray]] = [list(col) for col in zip(*parts, strict=True)]
     del parts
     columns = []
-    for f in fields:  # concatenate field by field, freeing the chunks as we go
-        columns.append(np.concatenate(f))
-        f.clear()
+    for chunks in fields:  # concatenate field by field, freeing the chunks as we go
+        columns.append(np.concatenate(chunks))
+        chunks.clear()
     cam, tri, angle, u, v, z = columns
     return Pairs(cam, tri, angle, u, v, z, n_tested=n_rays)
