@@ -15,7 +15,7 @@ from pnd_fly.planner.pipeline import PlanParams, plan_to_dir
 def main(out: str = "missions") -> None:
     for mesh_path in write_examples("examples"):
         vset, mission = plan_to_dir(
-            mesh_path, Path(out) / mesh_path.stem, load_camera("lx3"), PlanParams(r=100.0)
+            mesh_path, Path(out) / mesh_path.stem, load_camera("lx3"), PlanParams()
         )
         n = 0 if mission is None else len(mission.sorties)
         print(
