@@ -103,6 +103,7 @@ class ExecuteOptions:
     handle_sigint: bool = False
     prompt: Prompt | None = None  # Ctrl-C prompt; default: input() when stdin is a tty
     source: str = "vehicle"  # header `source`: builtin-sim | px4 | vehicle
+    sim_speed: float | None = None  # header `sim_speed`: the simulator's speed factor, if known
     fsync: bool = True
 
 
@@ -377,6 +378,7 @@ class Executor:
             "georef": plan.georef.to_json() if plan.georef is not None else None,
             "margin_m": plan.margin_m,
             "source": self.options.source,
+            "sim_speed": self.options.sim_speed,
             "plan_file": plan.plan_file,
             "resume_of": plan.resume_of,
             "dry_run": self.options.dry_run,
@@ -1394,7 +1396,9 @@ async def fly_builtin_sim_async(
     home = (mission.launch_lat_deg, mission.launch_lon_deg, float(alt))
     port = free_udp_port()
     url = f"udpin://127.0.0.1:{port}"
-    options = replace(options or ExecuteOptions(), source="builtin-sim", dry_run=False)
+    options = replace(
+        options or ExecuteOptions(), source="builtin-sim", sim_speed=speed, dry_run=False
+    )
     sim = start_sim_thread(
         SimConfig(gcs_port=port, speed=speed, seed=seed, home=home, faults=faults)
     )

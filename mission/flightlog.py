@@ -6,7 +6,7 @@ header; it carries the planned viewpoints of the sortie, the georef and the laun
 report needs no other file. Record types (field `type`):
 
 - ``header``: format, version, created_utc, mission_dir, sortie, connection, launch_local_m,
-  launch_lat_deg, launch_lon_deg, georef (georef JSON or null), margin_m, source
+  launch_lat_deg, launch_lon_deg, georef (georef JSON or null), margin_m, source, sim_speed
   ("builtin-sim" | "px4" | "vehicle"), viewpoints: list of planned viewpoints (id,
   position_local_m, lat_deg, lon_deg, alt_rel_m, heading_deg, gimbal_pitch_deg, capture_seq).
 - ``telemetry``: t_s, lat_deg, lon_deg, alt_rel_m, alt_amsl_m, position_local_m,

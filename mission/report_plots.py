@@ -167,6 +167,14 @@ def _title_suffix(report: FlightReport) -> str:
     return " (log cut off)" if report.cut_off else ""
 
 
+def _time_label(report: FlightReport, what: str) -> str:
+    """x-axis label: log time is the host's wall clock; a simulator may run faster."""
+    speed = report.header.get("sim_speed")
+    if isinstance(speed, int | float) and speed > 0 and speed != 1:
+        return f"{what} (s, wall clock; simulator at {speed:g}x real time)"
+    return f"{what} (s)"
+
+
 def _no_data(ax: Axes, text: str) -> None:
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
 
@@ -291,7 +299,7 @@ def altitude_png(report: FlightReport) -> bytes:
         )
     if not tr.t_s.size and not cap.any():
         _no_data(ax, "no telemetry and no captures in the log")
-    ax.set_xlabel("flight time (s)")
+    ax.set_xlabel(_time_label(report, "flight time"))
     ax.set_ylabel("altitude above launch (m)")
     ax.set_title(f"Altitude profile{_title_suffix(report)}", fontsize=10)
     ax.grid(True, lw=0.3)
@@ -350,7 +358,7 @@ def error_along_flight_png(report: FlightReport) -> bytes:
         ax.set_ylim(bottom=0.0)
     else:
         _no_data(ax, "no captures in the log")
-    ax.set_xlabel("flight time of capture (s)")
+    ax.set_xlabel(_time_label(report, "flight time of capture"))
     ax.set_ylabel("position error (m)")
     ax.set_title(f"Error along the flight{_title_suffix(report)}", fontsize=10)
     ax.grid(True, lw=0.3)
