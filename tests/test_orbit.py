@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 import trimesh
+from scenes import gabled_house
 
 from pnd_fly.errors import InputError
 from pnd_fly.planner.camera import Camera
@@ -14,45 +15,6 @@ from pnd_fly.planner.orbit import plan_orbit, plan_orbit_layout
 from pnd_fly.planner.render import first_hits, ray_intersector
 
 CAM = Camera("test", 800, 600, 8.0, 0.01, 800.0, 800.0, 400.0, 300.0)
-
-
-def gabled_house(
-    length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0
-) -> trimesh.Trimesh:
-    """A box house with a gabled roof (ridge along x), no floor, outward normals."""
-    L, W, h, H = length, width, eave, ridge
-    v = np.array(
-        [
-            [0, 0, 0],
-            [L, 0, 0],
-            [L, W, 0],
-            [0, W, 0],
-            [0, 0, h],
-            [L, 0, h],
-            [L, W, h],
-            [0, W, h],
-            [0, W / 2, H],
-            [L, W / 2, H],
-        ],
-        dtype=float,
-    )
-    f = [
-        [0, 1, 5],
-        [0, 5, 4],
-        [1, 2, 6],
-        [1, 6, 5],
-        [5, 6, 9],
-        [2, 3, 7],
-        [2, 7, 6],
-        [3, 0, 4],
-        [3, 4, 7],
-        [7, 4, 8],
-        [4, 5, 9],
-        [4, 9, 8],
-        [6, 7, 8],
-        [6, 8, 9],
-    ]
-    return trimesh.Trimesh(v, np.array(f), process=False)
 
 
 def test_house_normals_point_out() -> None:

@@ -268,6 +268,13 @@ def test_memory_guard_refuses_with_advice():
     c = candidates.place_candidates(m, sub, cam, 10.0, 3.0, 0.0, 2.0)
     with pytest.raises(PlanningError, match="--r"):
         visibility.visible_pairs(
-            m, sub.triangles_center, sub.face_normals, c.positions, c.R_world_from_cam, cam,
-            np.radians(40), 1.0, max_pairs=10,
+            m,
+            sub.triangles_center,
+            sub.face_normals,
+            c.positions,
+            c.R_world_from_cam,
+            cam,
+            np.radians(40),
+            1.0,
+            max_pairs=10,
         )
