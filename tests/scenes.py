@@ -43,3 +43,21 @@ def gabled_house(
         [6, 8, 9],
     ]
     return trimesh.Trimesh(v, np.array(f), process=False)
+
+
+def viewpoint(i: int, p, target: tuple[float, float, float] = (0.0, 0.0, 4.0)):
+    """A Viewpoint `i` at `p` (local m) looking at `target`, zero roll."""
+    from pnd_fly.planner.orientation import look_at, yaw_pitch_from_look
+    from pnd_fly.planner.viewpoints import Viewpoint
+
+    p = np.asarray(p, dtype=float)
+    R = look_at(p[None], np.asarray(target, dtype=float)[None])[0]
+    yaw, pitch = yaw_pitch_from_look(np.asarray(target, dtype=float) - p)
+    return Viewpoint(
+        id=i,
+        position_local_m=(float(p[0]), float(p[1]), float(p[2])),
+        R_world_from_cam=tuple(tuple(float(v) for v in row) for row in R),  # type: ignore[arg-type]
+        yaw_deg=float(np.degrees(yaw[0])),
+        gimbal_pitch_deg=float(np.degrees(pitch[0])),
+        triangle=0,
+    )

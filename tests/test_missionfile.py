@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 import trimesh
+from scenes import viewpoint as _viewpoint
 
 from pnd_fly.errors import InputError
 from pnd_fly.georef import Georef
@@ -24,25 +25,9 @@ from pnd_fly.mission.missionfile import Mission
 from pnd_fly.mission.planfile import read_plan_items
 from pnd_fly.planner.camera import load_camera
 from pnd_fly.planner.path import PathParams
-from pnd_fly.planner.viewpoints import Viewpoint, ViewpointSet
+from pnd_fly.planner.viewpoints import ViewpointSet
 
 GEOREF = Georef.from_origin(47.0707, 15.4395, 400.0, heading_deg=90.0, amsl_m=353.0)
-
-
-def _viewpoint(i: int, p: np.ndarray) -> Viewpoint:
-    f = np.array([0.0, 0.0, 4.0]) - p
-    f /= np.linalg.norm(f)
-    x = np.cross(f, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.c_[x, np.cross(f, x), f]
-    return Viewpoint(
-        id=i,
-        position_local_m=(float(p[0]), float(p[1]), float(p[2])),
-        R_world_from_cam=tuple(tuple(float(v) for v in row) for row in R),
-        yaw_deg=float(np.degrees(np.arctan2(f[1], f[0]))),
-        gimbal_pitch_deg=float(np.degrees(np.arcsin(f[2]))),
-        triangle=0,
-    )
 
 
 @pytest.fixture(scope="module")

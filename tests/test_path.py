@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from scenes import viewpoint
 
 from pnd_fly.errors import InputError, PlanningError
 from pnd_fly.georef import Georef
@@ -32,7 +33,7 @@ from pnd_fly.planner.sorties import (
     segment_times_s,
     takeoff_time_s,
 )
-from pnd_fly.planner.viewpoints import Viewpoint, ViewpointSet
+from pnd_fly.planner.viewpoints import ViewpointSet
 
 MARGIN = 3.0
 MIN_H = 2.0
@@ -43,24 +44,6 @@ def box_mesh() -> trimesh.Trimesh:
     m = trimesh.creation.box(extents=(20.0, 12.0, 8.0))
     m.apply_translation((0.0, 0.0, 4.0))
     return m
-
-
-def viewpoint(
-    i: int, p: np.ndarray, target: tuple[float, float, float] = (0.0, 0.0, 4.0)
-) -> Viewpoint:
-    f = np.asarray(target, float) - p
-    f /= np.linalg.norm(f)
-    x = np.cross(f, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.c_[x, np.cross(f, x), f]
-    return Viewpoint(
-        id=i,
-        position_local_m=(float(p[0]), float(p[1]), float(p[2])),
-        R_world_from_cam=tuple(tuple(float(v) for v in row) for row in R),
-        yaw_deg=float(np.degrees(np.arctan2(f[1], f[0]))),
-        gimbal_pitch_deg=float(np.degrees(np.arcsin(f[2]))),
-        triangle=0,
-    )
 
 
 def viewpoint_set(points: np.ndarray, first_id: int = 100) -> ViewpointSet:
