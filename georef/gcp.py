@@ -33,6 +33,7 @@ from pnd_fly.georef.transform import (
     metric_crs_3d,
     parse_crs,
 )
+from pnd_fly.jsonfile import read_text
 
 log = logging.getLogger(__name__)
 
@@ -123,12 +124,7 @@ def read_gcps(path: str | Path) -> GcpSet:
     """Read a GCP CSV file (header row; '#' starts a comment line). Raises InputError naming
     the file and line for missing columns, non-numeric cells, mixed CRSs, bad latitudes."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError("file not found", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read file ({exc})", path) from None
+    text = read_text(path, encoding="utf-8-sig")
     numbered = [
         (i + 1, line)
         for i, line in enumerate(text.splitlines())

@@ -64,15 +64,21 @@ def write_json_atomic(path: str | Path, obj: Mapping[str, Any]) -> Path:
     return write_text_atomic(path, dumps(obj))
 
 
-def read_json(path: str | Path) -> Any:
-    """Parse a JSON file; a missing file or invalid JSON is an `InputError` naming the file."""
+def read_text(path: str | Path, encoding: str = "utf-8") -> str:
+    """A text file's content; a missing or unreadable file is an `InputError` naming it."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding=encoding)
     except FileNotFoundError:
         raise InputError("file not found", path) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read file ({exc.__class__.__name__}: {exc})", path) from None
+
+
+def read_json(path: str | Path) -> Any:
+    """Parse a JSON file; a missing file or invalid JSON is an `InputError` naming the file."""
+    path = Path(path)
+    text = read_text(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
