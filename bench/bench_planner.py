@@ -14,6 +14,7 @@ import time
 import numpy as np
 import trimesh
 
+from pnd_fly.errors import PlanningError
 from pnd_fly.planner import candidates, examples, visibility
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import load_camera
@@ -45,7 +46,11 @@ def main() -> None:
         mesh, _ = meshmod.validate_mesh(scaled_scene(copies))
         timer = StageTimer()
         t0 = time.perf_counter()
-        _, summary = plan_viewpoints(mesh, cam, params, timer=timer)
+        try:
+            _, summary = plan_viewpoints(mesh, cam, params, timer=timer)
+        except PlanningError as exc:
+            print(f"{copies:>3}x: {len(mesh.faces)} faces: refused ({exc})")
+            continue
         total = time.perf_counter() - t0
         # The ray casts alone: the same rays the visibility stage casts, timed on their own.
         sub, _ = meshmod.subdivide(mesh, params.r * params.gsd_m)
