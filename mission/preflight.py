@@ -211,12 +211,18 @@ def evaluate_preflight(
             )
         )
     if status.rtl_return_alt_m is not None:
+        clears = status.rtl_return_alt_m >= max_alt_rel_m
         checks.append(
             Check(
                 "return_altitude",
-                status.rtl_return_alt_m >= max_alt_rel_m,
-                f"vehicle return altitude {status.rtl_return_alt_m:g} m is below the sortie's"
-                f" highest point {max_alt_rel_m:.1f} m: a failsafe return may cross the structure",
+                clears,
+                f"vehicle return altitude {status.rtl_return_alt_m:g} m "
+                + (
+                    f"clears the sortie's highest point {max_alt_rel_m:.1f} m"
+                    if clears
+                    else f"is below the sortie's highest point {max_alt_rel_m:.1f} m: a failsafe"
+                    " return may cross the structure"
+                ),
                 warning=True,
             )
         )
