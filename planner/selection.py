@@ -146,10 +146,17 @@ def select_views(
             np.bincount(cam[idx], minlength=n_cams)
         )
 
+    last_writer = np.zeros(n_cams * n_cells, dtype=np.int64)
+
     def occupied(cams: np.ndarray, cells: np.ndarray) -> np.ndarray:
-        """(n_cams,) number of distinct image cells among the pairs (cams, cells)."""
-        hits = np.bincount(cams.astype(np.int64) * n_cells + cells, minlength=n_cams * n_cells)
-        return np.count_nonzero(hits.reshape(n_cams, n_cells), axis=1)
+        """(n_cams,) number of distinct image cells among the pairs (cams, cells), in
+        O(len(cams) + n_cams): every (camera, cell) key keeps the index of one of the pairs that
+        wrote it (whichever write lands last), and exactly that pair represents the key."""
+        key = cams.astype(np.int64) * n_cells + cells
+        order = np.arange(len(key))
+        last_writer[key] = order
+        distinct = last_writer[key] == order
+        return np.bincount(cams[distinct], minlength=n_cams)
 
     cells_seen = np.maximum(occupied(cam, cell), 1)
 
