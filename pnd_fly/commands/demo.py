@@ -78,6 +78,21 @@ def run(args: argparse.Namespace) -> int:
     from pnd_fly.mission.report import write_report
 
     rep = write_report(log_path, out / "report")
+    err = rep.summary.get("errors", {}).get("3d_m", {})
+    truth = rep.summary.get("truth", {}).get("gps_vs_truth_3d_m", {})
+    counts = rep.summary.get("counts", {})
+    if err.get("n"):
+        print(
+            f"      position at capture vs planned (3D): mean {err['mean']:.2f} m, "
+            f"p95 {err['p95']:.2f} m, max {err['max']:.2f} m; "
+            f"{counts.get('within_tolerance', 0)}/{counts.get('planned', 0)} within "
+            f"{rep.summary.get('tolerance_m', 0):g} m",
+            flush=True,
+        )
+    if truth.get("n"):
+        print(
+            f"      simulated GPS vs truth (3D): mean {truth['mean']:.2f} m, max {truth['max']:.2f} m"
+        )
     print()
     print(f"done in {time.monotonic() - t0:.0f} s. Everything is in {out}/:")
     print(f"  mesh            {mesh_path}")
