@@ -233,6 +233,17 @@ def _R_enu_from_local(heading_deg: float) -> np.ndarray:
 # The georef
 
 
+_WARNED: set[str] = set()
+
+
+def _warn_process_once(message: str) -> None:
+    """Log `message` as a warning the first time this process sees it (a georef is loaded
+    again by every stage; the user needs to read it once)."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        log.warning("%s", message)
+
+
 @dataclass(frozen=True)
 class Georef:
     """Placement of the local frame on Earth. Build with `from_origin`, `from_similarity`,
@@ -512,9 +523,11 @@ class Georef:
     def _warn_once(self) -> bool:
         src = self.amsl_source
         if src is not None and src.startswith("no geoid grid"):
-            log.warning("AMSL heights: %s (good to a few cm within a few km)", src)
+            _warn_process_once(f"AMSL heights: {src} (good to a few cm within a few km)")
         elif src is None:
-            log.warning("AMSL heights unknown: no geoid grid and no AMSL height in the georef")
+            _warn_process_once(
+                "AMSL heights unknown: no geoid grid and no AMSL height in the georef"
+            )
         return True
 
     def amsl_from_wgs84(self, llh: Any) -> np.ndarray | None:

@@ -161,7 +161,12 @@ def test_show_wrong_version(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert code == 2 and f"{path}: unsupported pnd-fly-georef version 7" in err
 
 
-def test_apply_adds_wgs84_fields(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_apply_adds_wgs84_fields(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pnd_fly.georef import transform
+
+    monkeypatch.setattr(transform, "_WARNED", set())  # the warning is given once per process
     vp = _viewpoints_file(tmp_path, launch=[5.0, 5.0, 0.0])
     georef = EXAMPLE.save(tmp_path / "georef.json")
     code, out, err = run(["apply", str(vp), str(georef)], capsys)
