@@ -108,7 +108,7 @@ class StageTimer:
 
 Progress = Callable[[str, float, float], None]  # (stage, done, total)
 
-BYTES_PER_PAIR = 90  # measured peak of visibility + histograms + selection per visible pair
+BYTES_PER_PAIR = 60  # measured peak of visibility + histograms + selection per visible pair
 
 
 def pair_budget(fraction: float = 0.7) -> int | None:
@@ -212,7 +212,13 @@ def plan_viewpoints(
         del t_ray
     with timer.stage("clustering"):
         h = clustering.Histograms.build(
-            pairs, len(c), n_tris, np.radians(params.bin_deg), np.radians(params.max_angle_deg)
+            pairs,
+            sub.triangles_center,
+            c.positions,
+            camera,
+            np.radians(params.bin_deg),
+            np.radians(params.max_angle_deg),
+            grid=params.overlap_grid,
         )
         n_pairs, n_rays = len(pairs), pairs.n_tested
         del pairs  # the histograms hold a sorted copy
@@ -223,7 +229,6 @@ def plan_viewpoints(
             camera,
             target=params.target,
             overlap_threshold=params.overlap,
-            grid=params.overlap_grid,
             min_shared=params.min_shared,
             mc_trials=params.mc_trials,
             sigma_px=params.sigma_px,
@@ -232,7 +237,7 @@ def plan_viewpoints(
             progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
         )
     k = sel.selected
-    support0 = np.bincount(h.pairs.cam[h.in_hist], minlength=len(c))
+    support0 = np.bincount(h.cam[h.in_hist], minlength=len(c))
     vps = [
         Viewpoint(
             id=i,

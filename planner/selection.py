@@ -56,12 +56,12 @@ class Selection:
 
 
 def _jacobian_rows(h: Histograms, pair_idx: np.ndarray, R: np.ndarray, camera: Camera):
-    p = h.pairs
-    xz = (p.u_px[pair_idx] - camera.cx_px) / camera.fx_px
-    yz = (p.v_px[pair_idx] - camera.cy_px) / camera.fy_px
-    return projection_jacobian_rows(
-        R[p.cam[pair_idx]], xz, yz, p.depth_m[pair_idx], camera.fx_px, camera.fy_px
-    )
+    """Projection Jacobian rows (a0, a1: (k, 3)) of the pairs `pair_idx`, from the geometry."""
+    cam = h.cam[pair_idx]
+    Rk = R[cam]
+    Xc = np.einsum("ki,kij->kj", h.centres[h.tri[pair_idx]] - h.positions[cam], Rk)
+    z = Xc[:, 2]
+    return projection_jacobian_rows(Rk, Xc[:, 0] / z, Xc[:, 1] / z, z, camera.fx_px, camera.fy_px)
 
 
 def monte_carlo_threshold(
@@ -104,7 +104,6 @@ def select_views(
     *,
     target: float = 0.95,
     overlap_threshold: float = 0.3,
-    grid: tuple[int, int] = (16, 12),
     min_shared: int = 20,
     mc_trials: int = 20,
     sigma_px: float = 1.0,
@@ -115,9 +114,8 @@ def select_views(
 ) -> Selection:
     """Algorithm 1 on the histograms `h` of candidates with orientations R (k, 3, 3)."""
     rng = np.random.default_rng(seed)
-    p = h.pairs
     n_cams, n_tris = h.n_cams, h.n_tris
-    cam, tri = p.cam, p.tri
+    cam, tri, cell = h.cam, h.tri, h.cell
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
     seen_by = np.bincount(tri[h.in_hist], minlength=n_tris)
     reconstructable = seen_by >= 2
@@ -132,10 +130,7 @@ def select_views(
     done = np.zeros(n_tris, dtype=np.int8)
     chosen = np.zeros(n_cams, dtype=bool)
     best_overlap = np.zeros(n_cams)
-    gx, gy = grid
-    cell = np.minimum((p.u_px / camera.width_px * gx).astype(np.int64), gx - 1) + gx * np.minimum(
-        (p.v_px / camera.height_px * gy).astype(np.int64), gy - 1
-    )
+    gx, gy = h.grid
     n_cells = gx * gy
     cell_in_new = np.full(n_tris, -1, dtype=np.int64)
 

@@ -16,7 +16,7 @@ from pnd_fly.errors import MeshError
 from pnd_fly.planner import candidates, clustering, uncertainty, visibility
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera, load_camera
-from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, look_at
+from pnd_fly.planner.orientation import look_at
 from pnd_fly.planner.pipeline import PlanParams, plan_to_dir
 from pnd_fly.planner.selection import select_views
 from pnd_fly.planner.viewpoints import ViewpointSet
@@ -117,19 +117,22 @@ def test_e_optimality_smaller_for_wide_baseline():
 
 
 def test_histogram_update_removes_the_bin_of_the_chosen_camera():
-    # 1 triangle, 3 cameras: cams 0 and 1 in bin 0, cam 2 in bin 2; cam 0 has most support
+    # triangle 0 at the origin facing +x; cams 0 and 1 in bin 0, cam 2 in bin 2 of its histogram
     cam = Camera("t", 1000, 1000, 10.0, 0.01, 1000.0, 1000.0, 500.0, 500.0)
+    centres = np.array([[0.0, 0.0, 0.0], [0.0, 5.0, 0.0]])
+    angles = np.radians([2.0, 5.0, 25.0])
+    positions = 20.0 * np.stack([np.cos(angles), np.sin(angles), np.zeros(3)], axis=1)
     pairs = visibility.Pairs(
-        cam=np.array([0, 1, 2, 0]),
-        tri=np.array([0, 0, 0, 1]),
-        angle_rad=np.radians([2.0, 5.0, 25.0, 3.0]),
-        u_px=np.full(4, 500.0),
-        v_px=np.full(4, 500.0),
-        depth_m=np.full(4, 20.0),
+        cam=np.array([0, 1, 2, 0], dtype=np.int32),
+        tri=np.array([0, 0, 0, 1], dtype=np.int32),
+        angle_rad=np.radians([2.0, 5.0, 25.0, 3.0]).astype(np.float32),
+        u_px=np.full(4, 500.0, dtype=np.float32),
+        v_px=np.full(4, 500.0, dtype=np.float32),
+        depth_m=np.full(4, 20.0, dtype=np.float32),
     )
-    h = clustering.Histograms.build(pairs, 3, 2, np.radians(10), np.radians(40))
+    h = clustering.Histograms.build(pairs, centres, positions, cam, np.radians(10), np.radians(40))
     assert h.bins_mask.tolist() == [0b101, 0b001]
-    R = R_world_from_cam_from_yaw_pitch(np.radians([0, 10, 60]), np.zeros(3))
+    R = look_at(positions, np.zeros((3, 3)))
     sel = select_views(h, R, cam, target=1.0, overlap_threshold=0.0, min_shared=1)
     # cam 0 first (support 2); its update removes cam 1 from bin 0, so cam 2 comes next, never cam 1
     assert sel.selected.tolist() == [0, 2]
