@@ -122,8 +122,6 @@ def place_candidates(
     score = np.where(feasible, np.abs(grid[None, :] - distance_m) - 1e-9 * grid[None, :], np.inf)
     best = score.argmin(axis=1)
     any_ok = np.isfinite(score[np.arange(len(idx)), best])
-    for name, mask in (("below_min_height", ~(clear & unoccluded).any(1) & False),):
-        del name, mask
     no_clear = ~(clear & unoccluded).any(axis=1)
     dropped["inside_margin_or_occluded"] = int(no_clear.sum())
     dropped["below_min_height"] = int((~any_ok & ~no_clear).sum())

@@ -164,7 +164,7 @@ def plan_viewpoints(
     l_max = params.r * params.gsd_m
     d = camera.distance_for_gsd(params.gsd_m)
     with timer.stage("subdivide"):
-        sub, source = meshmod.subdivide(mesh, l_max)
+        sub, _ = meshmod.subdivide(mesh, l_max)
     n_tris = len(sub.faces)
     intersector = visibility.embree_intersector(mesh)
     with timer.stage("candidates"):
@@ -188,13 +188,15 @@ def plan_viewpoints(
             "(lower --margin or raise --gsd)"
         )
     with timer.stage("visibility"):
-        t_ray = time.perf_counter()
         total = len(c)
 
-        def vis_progress(n: int, _done=[0]) -> None:  # noqa: B006 - a counter
-            _done[0] += n
+        done = 0
+
+        def vis_progress(n: int) -> None:
+            nonlocal done
+            done += n
             if progress:
-                progress("visibility", _done[0], total)
+                progress("visibility", done, total)
 
         pairs = visibility.visible_pairs(
             mesh,
@@ -209,7 +211,6 @@ def plan_viewpoints(
             intersector=intersector,
             max_pairs=pair_budget(),
         )
-        del t_ray
     with timer.stage("clustering"):
         h = clustering.Histograms.build(
             pairs,
@@ -285,7 +286,6 @@ def plan_viewpoints(
         "stop_reason": sel.stop_reason,
         "stage_seconds": timer.seconds,
     }
-    del source
     return vps, summary
 
 

@@ -328,9 +328,12 @@ class Px4Camera:
             self._transport = None
 
 
-async def run_px4_camera(port: int = 14030, stop: asyncio.Event | None = None) -> None:
-    """Serve PX4's camera link until `stop` is set (or forever)."""
-    cam = Px4Camera(port)
+async def run_px4_camera(
+    port: int = 14030, stop: asyncio.Event | None = None, system_id: int = 1
+) -> None:
+    """Serve PX4's camera link until `stop` is set (or forever). `system_id` must be PX4's
+    (instance i has system id i+1), or clients see the camera as a separate vehicle."""
+    cam = Px4Camera(port, system_id=system_id)
     await cam.start()
     try:
         await (stop or asyncio.Event()).wait()

@@ -446,7 +446,9 @@ def test_full_sortie_against_px4_sitl(mission: Path, tmp_path: Path) -> None:
     loop = asyncio.new_event_loop()
     stop = asyncio.Event()
     cam = threading.Thread(
-        target=lambda: loop.run_until_complete(run_px4_camera(config.camera_port, stop)),
+        target=lambda: loop.run_until_complete(
+            run_px4_camera(config.camera_port, stop, system_id=instance + 1)
+        ),
         daemon=True,
     )
     cam.start()
