@@ -9,7 +9,11 @@ CAMERA_IMAGE_CAPTURED per image, stamped with the position the vehicle reports a
 
 `run_px4_camera(port)` serves PX4's camera link: PX4 SITL instance i sends its onboard-payload
 link to UDP 14030+i, from which the camera learns PX4's position (GLOBAL_POSITION_INT,
-ATTITUDE) and receives the capture commands PX4 forwards from missions.
+ATTITUDE), the gimbal angles PX4 forwards from missions (DO_GIMBAL_MANAGER_PITCHYAW,
+DO_MOUNT_CONTROL, broadcast; the camera acts as if on a gimbal that slews instantly) and the
+capture commands. PX4 may fan one photo out into several commands (with TRIG_MODE 4 and
+TRIG_INTERFACE 3: IMAGE_START_CAPTURE and DO_DIGICAM_CONTROL, the latter twice); commands
+within `merge_window_s` of the previous single capture are acknowledged without a new image.
 """
 
 from __future__ import annotations
@@ -87,6 +91,7 @@ class MavlinkCamera:
         send: Callable[[Any], None],
         pose: Callable[[], CapturePose | None],
         now_s: Callable[[], float],
+        merge_window_s: float = 0.0,
     ) -> None:
         self._mav = mav
         self._send = send
@@ -97,6 +102,8 @@ class MavlinkCamera:
         self.fail_next = 0  # captures that silently produce nothing
         self.error_next = 0  # captures reported with capture_result 0
         self.enabled = True
+        self.merge_window_s = merge_window_s  # single captures closer than this are one
+        self._last_single_s = -math.inf
 
     def heartbeat(self) -> None:
         self._send(self._mav.heartbeat_encode(MAV_TYPE_CAMERA, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
@@ -182,6 +189,12 @@ class MavlinkCamera:
 
     def _capture_series(self, n: int) -> Callable[[], None]:
         def run() -> None:
+            if n == 1 and self.merge_window_s > 0:
+                now = self._now_s()
+                if now - self._last_single_s < self.merge_window_s:
+                    log.debug("capture command %.3f s after the last one: same photo", now)
+                    return
+                self._last_single_s = now
             for _ in range(n):
                 self.capture(-1)
 
@@ -252,7 +265,7 @@ class _Px4CameraProtocol(asyncio.DatagramProtocol):
 class Px4Camera:
     """Stand-alone camera listening on PX4's camera link (UDP `port`, default 14030)."""
 
-    def __init__(self, port: int = 14030, system_id: int = 1) -> None:
+    def __init__(self, port: int = 14030, system_id: int = 1, merge_window_s: float = 0.1) -> None:
         self.port = port
         self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=CAMERA_COMPONENT_ID)
         self._parser = mavlink.MAVLink(None)
@@ -262,7 +275,11 @@ class Px4Camera:
         self._t0 = time.monotonic()
         self._gpi: Any = None
         self._att: Any = None
-        self.camera = MavlinkCamera(self._mav, self._send, self._pose, self._now_s)
+        self.gimbal_pitch_deg = 0.0  # last commanded by PX4 (0 horizontal, -90 nadir)
+        self.gimbal_yaw_deg = 0.0  # relative to the vehicle
+        self.camera = MavlinkCamera(
+            self._mav, self._send, self._pose, self._now_s, merge_window_s=merge_window_s
+        )
         self._task: asyncio.Task[None] | None = None
 
     def _now_s(self) -> float:
@@ -279,6 +296,7 @@ class Px4Camera:
         yaw = math.radians(g.hdg / 100.0) if g.hdg != 65535 else 0.0
         if self._att is not None:
             yaw = self._att.yaw
+        yaw += math.radians(self.gimbal_yaw_deg)
         return CapturePose(
             time_boot_ms=g.time_boot_ms,
             time_utc_us=int(time.time() * 1e6),
@@ -286,9 +304,23 @@ class Px4Camera:
             lon_deg=g.lon * 1e-7,
             alt_amsl_m=g.alt / 1000.0,
             alt_rel_m=g.relative_alt / 1000.0,
-            q_wxyz=q_from_euler(0.0, 0.0, yaw),
+            q_wxyz=q_from_euler(0.0, math.radians(self.gimbal_pitch_deg), yaw),
+            gimbal_pitch_deg=self.gimbal_pitch_deg,
             heading_deg=math.degrees(yaw) % 360.0,
         )
+
+    def _gimbal_command(self, msg: Any) -> None:
+        """Follow the gimbal angles PX4 sends (to all components) from mission items."""
+        if msg.command == mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW:
+            pitch, yaw = msg.param1, msg.param2
+        elif msg.command == mavlink.MAV_CMD_DO_MOUNT_CONTROL:
+            pitch, yaw = msg.param1, msg.param3
+        else:
+            return
+        if math.isfinite(pitch):
+            self.gimbal_pitch_deg = max(-90.0, min(90.0, float(pitch)))
+        if math.isfinite(yaw):
+            self.gimbal_yaw_deg = float(yaw)
 
     def _received(self, data: bytes, addr: tuple[str, int]) -> None:
         self._peer = addr
@@ -303,6 +335,7 @@ class Px4Camera:
             elif t == "ATTITUDE":
                 self._att = msg
             elif t in ("COMMAND_LONG", "COMMAND_INT"):
+                self._gimbal_command(msg)
                 self.camera.handle(msg)
 
     async def start(self) -> None:

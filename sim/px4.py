@@ -4,14 +4,23 @@ PX4-Autopilot build (`make px4_sitl_default` done in DIR).
 PX4 instance i sends its API link to UDP 14540+i, its ground-station link to 14550 and its
 camera link to 14030+i; home comes from PX4_HOME_LAT/LON/ALT, the speed factor from
 PX4_SIM_SPEED_FACTOR, parameters from PX4_PARAM_<NAME>. SIH has no camera, so the launcher
-also serves a MAVLink camera on 14030+i (`pnd_fly.sim.camera.Px4Camera`) and boots PX4 with
-TRIG_MODE=4 / TRIG_INTERFACE=3 so that mission photo items reach it.
+also serves a MAVLink camera on 14030+i (`pnd_fly.sim.camera.Px4Camera`). PX4 is booted with
+TRIG_MODE=0 (no camera_trigger module): each mission photo item then reaches the camera as
+one DO_DIGICAM_CONTROL (PX4 retries until the camera acknowledges) and the camera alone reports
+it (CAMERA_IMAGE_CAPTURED, component 100). With TRIG_MODE 4 / TRIG_INTERFACE 3 PX4 sends three
+capture commands per photo and reports every photo itself too (component 1, its own index
+sequence), so a client would see two reports per photo.
+
+PX4 keeps the mission and its current item in the instance's `dataman` file across reboots,
+and does not reset the current item when the same mission is uploaded again (same CRC); a
+fresh start therefore deletes `dataman` as well as `parameters.bson`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
 import re
 import signal
@@ -26,7 +35,9 @@ from pnd_fly.errors import InputError, VehicleError
 
 log = logging.getLogger(__name__)
 
-READY_PATTERNS = (re.compile(r"Ready for takeoff"), re.compile(r"home set", re.IGNORECASE))
+# "[commander] Ready for takeoff!" once the preflight checks pass (GPS, heading, home). Not
+# "home set": PX4's tone_alarm prints that tune name during boot, before any link is up.
+READY_PATTERNS = (re.compile(r"Ready for takeoff"),)
 
 
 @dataclass(frozen=True)
@@ -39,6 +50,7 @@ class Px4Config:
     model: str = "sihsim_quadx"
     autostart: int = 10040
     fresh_params: bool = True  # delete parameters.bson so that boot parameters apply
+    fresh_mission: bool = True  # delete dataman: no stored mission / mission progress
 
     @property
     def build_dir(self) -> Path:
@@ -74,6 +86,8 @@ class Px4Sitl:
         self._ready = threading.Event()
         self._lines: list[str] = []
         self._reader: threading.Thread | None = None
+        self._t_start = math.nan
+        self.ready_after_s: float | None = None  # wall seconds from start to ready
 
     def environment(self) -> dict[str, str]:
         c = self.config
@@ -91,7 +105,7 @@ class Px4Sitl:
                 "HEADLESS": "1",
             }
         )
-        params = {"TRIG_MODE": 4, "TRIG_INTERFACE": 3, **dict(c.params)}
+        params = {"TRIG_MODE": 0, **dict(c.params)}
         for name, value in params.items():
             env[f"PX4_PARAM_{name}"] = f"{value:g}"
         return env
@@ -101,13 +115,15 @@ class Px4Sitl:
         binary = check_px4_dir(c.px4_dir)
         rootfs = c.build_dir / "rootfs" / str(c.instance)
         rootfs.mkdir(parents=True, exist_ok=True)
-        if c.fresh_params:
-            for name in ("parameters.bson", "parameters_backup.bson"):
-                with contextlib.suppress(FileNotFoundError):
-                    (rootfs / name).unlink()
+        stale = ["parameters.bson", "parameters_backup.bson"] if c.fresh_params else []
+        stale += ["dataman"] if c.fresh_mission else []
+        for name in stale:
+            with contextlib.suppress(FileNotFoundError):
+                (rootfs / name).unlink()
         etc = c.build_dir / "etc"
         cmd = [str(binary), "-d", "-i", str(c.instance), "-w", str(rootfs), str(etc)]
         log.info("starting PX4 SITL: %s", " ".join(cmd))
+        self._t_start = time.monotonic()
         self._proc = subprocess.Popen(
             cmd,
             cwd=rootfs,
@@ -127,7 +143,9 @@ class Px4Sitl:
             line = line.rstrip()
             self._lines.append(line)
             log.debug("px4: %s", line)
-            if any(p.search(line) for p in READY_PATTERNS):
+            if not self._ready.is_set() and any(p.search(line) for p in READY_PATTERNS):
+                self.ready_after_s = time.monotonic() - self._t_start
+                log.info("PX4 SITL ready after %.1f s", self.ready_after_s)
                 self._ready.set()
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:

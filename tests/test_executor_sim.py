@@ -466,3 +466,11 @@ def test_full_sortie_against_px4_sitl(mission: Path, tmp_path: Path) -> None:
         loop.call_soon_threadsafe(stop.set)
         cam.join(5)
     assert res.status == "completed" and not res.remaining, res
+    log = read_flight_log(tmp_path / "px4.jsonl")
+    caps = log.of_type("capture")
+    # one report per photo, from the camera, geotagged where it was taken
+    assert len(caps) == len(log.planned()), [c["index"] for c in caps]
+    assert all(c["source"] == "camera_image_captured" and c["success"] for c in caps)
+    planned = {v["id"]: np.array(v["position_local_m"]) for v in log.header["viewpoints"]}
+    for c in caps:
+        assert np.linalg.norm(np.array(c["position_local_m"]) - planned[c["viewpoint_id"]]) < 2.0

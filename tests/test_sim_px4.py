@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import socket
+from math import nan
 from pathlib import Path
 
 import pytest
@@ -67,6 +69,89 @@ async def test_px4_camera_answers_capture_with_px4_position() -> None:
         await cam.stop()
 
 
+async def test_px4_camera_follows_gimbal_and_merges_fanned_out_commands() -> None:
+    """PX4 broadcasts the mission's gimbal angles and, with TRIG_MODE 4, fans one photo out into
+    IMAGE_START_CAPTURE + 2 DO_DIGICAM_CONTROL: one image, tagged with the gimbal pitch."""
+    port = free_udp_port()
+    cam = Px4Camera(port)
+    await cam.start()
+    try:
+        loop = asyncio.get_running_loop()
+        got: asyncio.Queue[object] = asyncio.Queue()
+        parser = mavlink.MAVLink(None)
+
+        class P(asyncio.DatagramProtocol):
+            def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+                for m in parser.parse_buffer(data) or []:
+                    got.put_nowait(m)
+
+        transport, _ = await loop.create_datagram_endpoint(P, remote_addr=("127.0.0.1", port))
+        px4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        gpi = px4.global_position_int_encode(
+            1000, 470708000, 154396000, 373000, 20000, 0, 0, 0, 9000
+        )
+        transport.sendto(gpi.pack(px4))
+        gimbal = px4.command_long_encode(
+            1, 0, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0, -45, 0, nan, nan, 0, 0, 0
+        )
+        transport.sendto(gimbal.pack(px4))
+        for cmd, p3, p5 in (
+            (mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 1),
+            (mavlink.MAV_CMD_IMAGE_START_CAPTURE, 1, 0),
+            (mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 1),
+        ):
+            msg = px4.command_long_encode(1, 100, cmd, 0, 0, 0, p3, 0, p5, 0, 0)
+            transport.sendto(msg.pack(px4))
+        await asyncio.sleep(0.5)
+        transport.close()
+        msgs = []
+        while not got.empty():
+            msgs.append(got.get_nowait())
+        kinds = [m.get_type() for m in msgs]  # type: ignore[attr-defined]
+        assert kinds.count("COMMAND_ACK") == 3  # the gimbal broadcast is not acknowledged
+        caps = [m for m in msgs if m.get_type() == "CAMERA_IMAGE_CAPTURED"]  # type: ignore[attr-defined]
+        assert len(caps) == 1 and len(cam.camera.records) == 1
+        w, x, y, z = caps[0].q  # type: ignore[attr-defined]
+        pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
+        assert abs(pitch + 45.0) < 0.01 and cam.camera.records[0].pose.gimbal_pitch_deg == -45.0
+        await asyncio.sleep(0.15)  # a later photo is a new image
+        transport, _ = await loop.create_datagram_endpoint(P, remote_addr=("127.0.0.1", port))
+        msg = px4.command_long_encode(
+            1, 100, mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 0, 0, 0, 0, 1, 0, 0
+        )
+        transport.sendto(msg.pack(px4))
+        await asyncio.sleep(0.3)
+        transport.close()
+        assert len(cam.camera.records) == 2
+    finally:
+        await cam.stop()
+
+
+def test_launcher_waits_for_ready_and_boots_fresh(tmp_path: Path) -> None:
+    """A stand-in px4 binary: 'home set' (a tone_alarm tune at boot) is not ready, 'Ready for
+    takeoff' is; parameters.bson and dataman (stored mission + progress) are deleted first."""
+    build = tmp_path / "build" / "px4_sitl_default"
+    (build / "bin").mkdir(parents=True)
+    rootfs = build / "rootfs" / "3"
+    rootfs.mkdir(parents=True)
+    for name in ("parameters.bson", "dataman"):
+        (rootfs / name).write_bytes(b"old")
+    binary = build / "bin" / "px4"
+    binary.write_text(
+        "#!/bin/sh\n"
+        "echo 'INFO  [tone_alarm] home set'\n"
+        "sleep 0.6\n"
+        'echo "INFO  [commander] Ready for takeoff! $PX4_PARAM_TRIG_MODE"\n'
+        "exec sleep 30\n"
+    )
+    binary.chmod(0o755)
+    with Px4Sitl(Px4Config(tmp_path, HOME, instance=3)) as sitl:
+        assert not (rootfs / "dataman").exists() and not (rootfs / "parameters.bson").exists()
+        sitl.wait_ready(10.0)
+        assert sitl.ready_after_s is not None and sitl.ready_after_s >= 0.5
+        assert sitl.output[-1].endswith("Ready for takeoff! 0")
+
+
 def test_check_px4_dir_rejects_non_build(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="no PX4 SITL build"):
         check_px4_dir(tmp_path)
@@ -77,7 +162,7 @@ def test_px4_environment() -> None:
         Px4Config(Path("/nonexistent"), HOME, speed=5, params={"NAV_ACC_RAD": 2})
     ).environment()
     assert env["PX4_HOME_LAT"].startswith("47.0707") and env["PX4_SIM_SPEED_FACTOR"] == "5"
-    assert env["PX4_PARAM_TRIG_MODE"] == "4" and env["PX4_PARAM_NAV_ACC_RAD"] == "2"
+    assert env["PX4_PARAM_TRIG_MODE"] == "0" and env["PX4_PARAM_NAV_ACC_RAD"] == "2"
     assert env["PX4_SIM_MODEL"] == "sihsim_quadx"
 
 
