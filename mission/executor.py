@@ -499,7 +499,9 @@ class _Flight:
         self.reached: set[int] = set()
         self.missing: set[int] = set()
         self.capture_reports = 0
-        self.image_indices: set[int] = set()
+        # image indices seen, per reporting (system, component): PX4 with TRIG_MODE > 0 and a
+        # MAVLink camera both report, each with its own index sequence
+        self.image_indices: dict[tuple[int, int], set[int]] = {}
         self.fallback = plan.direct_trigger or ex.camera_silent
         self.flight_time_s = 0.0
         self.t_armed: float | None = None
@@ -584,7 +586,10 @@ class _Flight:
         if self.s.ever_armed:
             self.max_seq = max(self.max_seq, cur)
         self.w.event("mission_item", f"mission item {cur}/{total}", seq=cur, total=total)
-        self._advance(cur)
+        if self.mission_started:
+            # Before the start is confirmed the current item is not progress: PX4 keeps it
+            # across an identical re-upload and across reboots (dataman).
+            self._advance(cur)
         self.changed.set()
 
     def _on_connected(self, connected: bool) -> None:
@@ -629,7 +634,8 @@ class _Flight:
             self._on_connected(True)
         name = msg.message_name
         if name == "CAMERA_IMAGE_CAPTURED":
-            self._on_image_captured(json.loads(msg.fields_json))
+            source = (int(getattr(msg, "system_id", 0)), int(getattr(msg, "component_id", 0)))
+            self._on_image_captured(json.loads(msg.fields_json), source)
         elif name == "SIM_STATE":
             self._on_sim_state(json.loads(msg.fields_json))
         elif name == "HEARTBEAT":
@@ -710,13 +716,22 @@ class _Flight:
             "pitch_deg": _num(s.pitch_deg),
         }
 
-    def _distance_to(self, vid: int, lat: float, lon: float) -> float:
+    def _distance_to(
+        self, vid: int, lat: float, lon: float, alt_rel_m: float | None = None
+    ) -> float:
+        """Distance (m) of a position from viewpoint `vid`: 3-D when the height is known, so
+        viewpoints stacked above each other on a facade are told apart."""
         from pnd_fly.mission.preflight import distance_m
 
         v = self.plan.viewpoint(vid)
-        return distance_m(lat, lon, v.lat_deg, v.lon_deg)
+        horizontal = distance_m(lat, lon, v.lat_deg, v.lon_deg)
+        if alt_rel_m is None or not math.isfinite(alt_rel_m):
+            return horizontal
+        return math.hypot(horizontal, alt_rel_m - v.alt_rel_m)
 
-    def _match(self, lat: float | None, lon: float | None) -> tuple[_Pending | None, bool]:
+    def _match(
+        self, lat: float | None, lon: float | None, alt_rel_m: float | None = None
+    ) -> tuple[_Pending | None, bool]:
         """The viewpoint a capture belongs to and whether it is a repeat of a captured one.
 
         A pending viewpoint (capture item reached, no photo yet): the one nearest to the
@@ -738,42 +753,48 @@ class _Flight:
                     return _Pending(v.id, time.monotonic()), False
             return None, False
         if self.pending:
-            best = min(self.pending, key=lambda p: self._distance_to(p.vid, lat, lon))
-            if self._distance_to(best.vid, lat, lon) <= radius:
+            best = min(self.pending, key=lambda p: self._distance_to(p.vid, lat, lon, alt_rel_m))
+            if self._distance_to(best.vid, lat, lon, alt_rel_m) <= radius:
                 return best, False
         fresh = [
             v.id
             for v in self.plan.viewpoints
             if v.id not in self.captured and v.id not in self.reached
         ]
-        near = [vid for vid in fresh if self._distance_to(vid, lat, lon) <= radius]
+        near = [vid for vid in fresh if self._distance_to(vid, lat, lon, alt_rel_m) <= radius]
         if near:
-            vid = min(near, key=lambda k: self._distance_to(k, lat, lon))
+            vid = min(near, key=lambda k: self._distance_to(k, lat, lon, alt_rel_m))
             self.reached.add(vid)
             return _Pending(vid, time.monotonic()), False
-        done = [vid for vid in self.captured if self._distance_to(vid, lat, lon) <= radius]
+        done = [
+            vid for vid in self.captured if self._distance_to(vid, lat, lon, alt_rel_m) <= radius
+        ]
         if done:
-            return _Pending(min(done, key=lambda k: self._distance_to(k, lat, lon)), 0.0), True
+            return _Pending(
+                min(done, key=lambda k: self._distance_to(k, lat, lon, alt_rel_m)), 0.0
+            ), True
         return None, False
 
-    def _on_image_captured(self, f: dict[str, Any]) -> None:
+    def _on_image_captured(self, f: dict[str, Any], source: tuple[int, int] = (0, 0)) -> None:
         index = int(f.get("image_index", -1))
-        if index >= 0 and index in self.image_indices:
+        seen = self.image_indices.setdefault(source, set())
+        if index >= 0 and index in seen:
             return  # the same report on a second link
-        if self.image_indices and index > max(self.image_indices) + 1:
-            lost = list(range(max(self.image_indices) + 1, index))
+        if seen and index > max(seen) + 1:
+            lost = list(range(max(seen) + 1, index))
             self.w.event(
                 "capture_gap",
                 f"the camera took {len(lost)} image(s) this log never heard of (indices "
                 f"{lost[0]}..{lost[-1]}), e.g. during a link gap",
                 indices=lost[:1000],
             )
-        self.image_indices.add(index)
+        seen.add(index)
         self.capture_reports += 1
         success = int(f.get("capture_result", 1)) == 1
         lat = f.get("lat", 0) * 1e-7 if f.get("lat") else None
         lon = f.get("lon", 0) * 1e-7 if f.get("lon") else None
-        p, _repeat = self._match(lat, lon)
+        rel = f.get("relative_alt")
+        p, _repeat = self._match(lat, lon, rel * 1e-3 if isinstance(rel, int | float) else None)
         fields = self._capture_fields()
         fields["source"] = "camera_image_captured"
         if lat is not None and lon is not None:
@@ -995,12 +1016,31 @@ class _Flight:
                 await asyncio.wait_for(self.changed.wait(), timeout=min(left, 0.2))
         return True
 
+    async def _rewind_mission(self) -> None:
+        """Make item 0 current before the start: PX4 keeps the current item when the same
+        mission is uploaded again (it compares checksums) and across reboots, so a second
+        flight of a sortie would otherwise start at its end."""
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        if self.s.mission_seq == 0:
+            return
+        was = self.s.mission_seq
+        try:
+            await asyncio.wait_for(self.ex.mission_raw.set_current_mission_item(0), timeout=5.0)
+        except (MissionRawError, TimeoutError) as exc:
+            self.w.event("rewind_failed", f"could not make item 0 current: {exc}")
+            log.warning("could not make mission item 0 current (vehicle at item %d): %s", was, exc)
+            return
+        await self._wait(lambda: self.s.mission_seq == 0, 3.0)
+        self.w.event("rewound", f"vehicle was at mission item {was}; item 0 made current")
+
     async def _arm_and_start(self) -> None:
         from mavsdk.plugins.action import ActionError
         from mavsdk.plugins.mission_raw import MissionRawError
 
         opts = self.opts
         last = ""
+        await self._rewind_mission()
         for attempt in range(1, opts.start_attempts + 1):
             t_attempt = time.monotonic()
             try:
@@ -1026,6 +1066,7 @@ class _Flight:
                 if self.s.flight_mode == "MISSION" and self.s.armed:
                     self.mission_started = True
                     self.w.event("mission_started", f"mission mode confirmed (attempt {attempt})")
+                    self._advance(self.s.mission_seq)
                     return
             text = self._recent_text(time.monotonic() - t_attempt + 0.5)
             last = f"mode {self.s.flight_mode}, armed {self.s.armed}" + (

@@ -353,9 +353,15 @@ def sortie_indices(mission_dir: str | Path) -> list[int]:
     return [int(s.index) for s in Mission.load(Path(mission_dir) / "mission.json").sorties]
 
 
+# A frame and its *_INT twin mean the same: PX4 stores items with integer lat/lon and returns
+# MAV_FRAME_GLOBAL_RELATIVE_ALT (3) as MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6), and so on.
+_SAME_FRAME = {5: 0, 6: 3, 11: 10}
+
+
 def compare_items(planned: Sequence[PlanItem], downloaded: Sequence[Any]) -> list[str]:
     """Differences between the planned items and the `mission_raw.MissionItem`s downloaded back
-    (float32 tolerance for params and altitude, +-1 in degE7); empty when they agree."""
+    (float32 tolerance for params and altitude, +-1 in degE7, a frame equal to its *_INT
+    twin); empty when they agree."""
     diffs: list[str] = []
     if len(planned) != len(downloaded):
         diffs.append(f"vehicle holds {len(downloaded)} items, {len(planned)} were uploaded")
@@ -363,7 +369,10 @@ def compare_items(planned: Sequence[PlanItem], downloaded: Sequence[Any]) -> lis
         ref = p.to_mavsdk()
         where = f"item {p.seq} ({p.name})"
         for name in ("seq", "command", "frame", "autocontinue"):
-            if int(getattr(ref, name)) != int(getattr(d, name)):
+            want, got = int(getattr(ref, name)), int(getattr(d, name))
+            if name == "frame":
+                want, got = _SAME_FRAME.get(want, want), _SAME_FRAME.get(got, got)
+            if want != got:
                 diffs.append(f"{where}: {name} {getattr(d, name)} != planned {getattr(ref, name)}")
         for name in ("x", "y"):
             if abs(int(getattr(ref, name)) - int(getattr(d, name))) > 1:

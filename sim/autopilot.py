@@ -57,6 +57,17 @@ AMSL_FRAMES = frozenset({0, 5})
 GPS_FIX_DELAY_S = 3.0  # simulated seconds from boot to the first 3D fix / home
 
 
+def _content(items: tuple[MissionItem, ...]) -> tuple[tuple[object, ...], ...]:
+    """Mission items without the `current` flag (what PX4's mission checksum covers); NaN
+    params ("unchanged") compare equal."""
+    return tuple(
+        tuple(None if isinstance(v, float) and math.isnan(v) else v for v in (
+            it.seq, it.frame, it.command, it.autocontinue, it.param1, it.param2, it.param3,
+            it.param4, it.x, it.y, it.z))
+        for it in items
+    )  # fmt: skip
+
+
 @dataclass
 class _NavTarget:
     n_m: float
@@ -158,8 +169,14 @@ class Autopilot:
     # ------------------------------------------------------------------ mission storage
     def set_mission(self, items: tuple[MissionItem, ...]) -> None:
         """A new mission was uploaded (or cleared)."""
+        same = bool(items) and _content(items) == _content(self.items)
         self.items = items
         self._jump_counts = {}
+        if same and not (self.mode == modes.MISSION and self.in_air):
+            # PX4 compares the checksum: the same mission again keeps its current item (also
+            # at the end of a finished mission); a client must set item 0 itself.
+            self._event("mission_current", self.current_seq)
+            return
         if self.mode == modes.MISSION and self.in_air:
             # PX4 keeps flying the new mission from its first item
             self._enter_item(0)
@@ -218,11 +235,8 @@ class Autopilot:
         self.landed_state = LANDED_ON_GROUND if self.truth.on_ground else self.landed_state
         self.text(SEV_INFO, f"Disarmed by {reason}")
         self._event("armed", False)
-        if self.mission_state == MISSION_STATE_COMPLETE:
-            # PX4 resets a finished mission once landed
-            self.current_seq = 0
-            self.mission_state = MISSION_STATE_NOT_STARTED
-            self._event("mission_current", 0)
+        # PX4 (main) keeps the current item of a finished mission after landing: measured on
+        # SITL, MISSION_CURRENT still reads the last item; a restart needs item 0 set again.
         if self.mode in (modes.RTL, modes.LAND, modes.TAKEOFF):
             self._set_mode(modes.HOLD)
         return MAV_RESULT_ACCEPTED

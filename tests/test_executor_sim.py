@@ -233,11 +233,18 @@ def test_link_loss_is_waited_out_and_resume_completes(mission: Path, tmp_path: P
 
 def test_link_lost_until_landing(mission: Path, tmp_path: Path) -> None:
     log_path = tmp_path / "link_long.jsonl"
-    with simulator(mission, faults="link_loss@item7:80") as (_sim, url):
+    with simulator(mission, faults="link_loss@item7:200") as (_sim, url):
         res = fly(mission, url, log_path, capture_timeout_s=1.0, link_timeout_s=0.5)
-    assert res.status == "link_lost" and res.remaining
+    # The vehicle flew the rest of the mission and landed during the gap. Like PX4 it still
+    # reports the last item as current afterwards; whether that report or the landing reaches
+    # the executor first after the link returns decides between "the mission ended with
+    # photos missing" and "the link was lost": either way nothing flown in the gap counts as
+    # captured, and all of it remains for --resume.
+    assert res.status in ("completed_with_missing", "link_lost") and res.remaining, res
+    assert set(res.captured) | set(res.remaining) == {100, 101, 102, 103, 104, 105}
     log = read_flight_log(log_path)
-    assert log.complete and events(log, "link_restored")
+    assert log.complete and events(log, "link_lost") and events(log, "link_restored")
+    assert not {c["viewpoint_id"] for c in log.of_type("capture")} & set(res.remaining)
 
 
 def test_silent_camera_falls_back_to_direct_trigger(mission: Path, tmp_path: Path) -> None:
@@ -474,3 +481,17 @@ def test_full_sortie_against_px4_sitl(mission: Path, tmp_path: Path) -> None:
     planned = {v["id"]: np.array(v["position_local_m"]) for v in log.header["viewpoints"]}
     for c in caps:
         assert np.linalg.norm(np.array(c["position_local_m"]) - planned[c["viewpoint_id"]]) < 2.0
+
+
+def test_same_sortie_twice_on_one_vehicle(mission: Path, tmp_path: Path) -> None:
+    """PX4 keeps the current item when the same mission is uploaded again (and after landing):
+    the second flight starts with MISSION_CURRENT at the end. The executor must set item 0 and
+    not take the stale item for progress (seen on a real PX4 SITL: 1/37 logged)."""
+    with simulator(mission) as (_sim, url):
+        first = fly(mission, url, tmp_path / "first.jsonl")
+        second = fly(mission, url, tmp_path / "second.jsonl")
+    assert first.status == "completed" and second.status == "completed", (first, second)
+    assert second.captured == first.captured == (100, 101, 102, 103, 104, 105)
+    log = read_flight_log(tmp_path / "second.jsonl")
+    assert [c["viewpoint_id"] for c in log.of_type("capture")] == list(second.captured)
+    assert events(log, "rewound"), "the executor did not make item 0 current"

@@ -99,9 +99,10 @@ async def test_mavsdk_flies_survey_mission() -> None:
             down = await mission.download_mission()
 
             def key(it):
+                # PX4 returns a global frame as its *_INT twin (3 -> 6), as does the sim
                 return (
                     it.seq,
-                    it.frame,
+                    {5: 0, 6: 3, 11: 10}.get(it.frame, it.frame),
                     it.command,
                     it.param1,
                     it.param2,
