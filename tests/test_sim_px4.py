@@ -7,7 +7,6 @@ import argparse
 import asyncio
 import math
 import os
-import socket
 from math import nan
 from pathlib import Path
 
@@ -15,47 +14,73 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from pnd_fly.errors import InputError
+from pnd_fly.mission.connection import free_udp_port
 from pnd_fly.sim.camera import Px4Camera
 from pnd_fly.sim.px4 import Px4Config, Px4Sitl, check_px4_dir
 
 HOME = (47.0707, 15.4395, 353.0)
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+class FakePx4Link:
+    """PX4's side of the camera link: sends as system 1 / component 1 to the camera's port and
+    queues every message the camera sends back."""
+
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.got: asyncio.Queue[object] = asyncio.Queue()
+        self.parser = mavlink.MAVLink(None)
+        self.px4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.transport: asyncio.DatagramTransport | None = None
+
+    async def open(self) -> None:
+        link = self
+
+        class P(asyncio.DatagramProtocol):
+            def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+                for m in link.parser.parse_buffer(data) or []:
+                    link.got.put_nowait(m)
+
+        loop = asyncio.get_running_loop()
+        self.transport, _ = await loop.create_datagram_endpoint(
+            P, remote_addr=("127.0.0.1", self.port)
+        )
+
+    def send(self, msg: object) -> None:
+        assert self.transport is not None
+        self.transport.sendto(msg.pack(self.px4))  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
+
+    def position(self) -> None:
+        """A GLOBAL_POSITION_INT as PX4 sends it (20 m above home)."""
+        self.send(
+            self.px4.global_position_int_encode(
+                1000, 470708000, 154396000, 373000, 20000, 0, 0, 0, 9000
+            )
+        )
 
 
 async def test_px4_camera_answers_capture_with_px4_position() -> None:
     port = free_udp_port()
     cam = Px4Camera(port)
     await cam.start()
+    link = FakePx4Link(port)
     try:
-        loop = asyncio.get_running_loop()
-        got: asyncio.Queue[object] = asyncio.Queue()
-        parser = mavlink.MAVLink(None)
-
-        class P(asyncio.DatagramProtocol):
-            def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-                for m in parser.parse_buffer(data) or []:
-                    got.put_nowait(m)
-
-        transport, _ = await loop.create_datagram_endpoint(P, remote_addr=("127.0.0.1", port))
-        px4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        gpi = px4.global_position_int_encode(
-            1000, 470708000, 154396000, 373000, 20000, 0, 0, 0, 9000
-        )
-        transport.sendto(gpi.pack(px4))
-        cmd = px4.command_long_encode(
-            1, 100, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 0, 1, 1, 0, 0, 0
-        )
+        await link.open()
+        link.position()
         await asyncio.sleep(0.05)
-        transport.sendto(cmd.pack(px4))
+        link.send(
+            link.px4.command_long_encode(
+                1, 100, mavlink.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 0, 1, 1, 0, 0, 0
+            )
+        )
 
         async def first(kind: str) -> object:
             while True:
-                m = await got.get()
+                m = await link.got.get()
                 if m.get_type() == kind:  # type: ignore[attr-defined]
                     return m
 
@@ -64,8 +89,8 @@ async def test_px4_camera_answers_capture_with_px4_position() -> None:
         cap = await asyncio.wait_for(first("CAMERA_IMAGE_CAPTURED"), 3.0)
         assert cap.lat == 470708000 and cap.relative_alt == 20000  # type: ignore[attr-defined]
         assert cap.get_srcComponent() == 100  # type: ignore[attr-defined]
-        transport.close()
     finally:
+        link.close()
         await cam.stop()
 
 
@@ -75,35 +100,23 @@ async def test_px4_camera_follows_gimbal_and_merges_fanned_out_commands() -> Non
     port = free_udp_port()
     cam = Px4Camera(port)
     await cam.start()
+    link = FakePx4Link(port)
     try:
-        loop = asyncio.get_running_loop()
-        got: asyncio.Queue[object] = asyncio.Queue()
-        parser = mavlink.MAVLink(None)
-
-        class P(asyncio.DatagramProtocol):
-            def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-                for m in parser.parse_buffer(data) or []:
-                    got.put_nowait(m)
-
-        transport, _ = await loop.create_datagram_endpoint(P, remote_addr=("127.0.0.1", port))
-        px4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        gpi = px4.global_position_int_encode(
-            1000, 470708000, 154396000, 373000, 20000, 0, 0, 0, 9000
+        await link.open()
+        px4, got = link.px4, link.got
+        link.position()
+        link.send(
+            px4.command_long_encode(
+                1, 0, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0, -45, 0, nan, nan, 0, 0, 0
+            )
         )
-        transport.sendto(gpi.pack(px4))
-        gimbal = px4.command_long_encode(
-            1, 0, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0, -45, 0, nan, nan, 0, 0, 0
-        )
-        transport.sendto(gimbal.pack(px4))
         for cmd, p3, p5 in (
             (mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 1),
             (mavlink.MAV_CMD_IMAGE_START_CAPTURE, 1, 0),
             (mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 1),
         ):
-            msg = px4.command_long_encode(1, 100, cmd, 0, 0, 0, p3, 0, p5, 0, 0)
-            transport.sendto(msg.pack(px4))
+            link.send(px4.command_long_encode(1, 100, cmd, 0, 0, 0, p3, 0, p5, 0, 0))
         await asyncio.sleep(0.5)
-        transport.close()
         msgs = []
         while not got.empty():
             msgs.append(got.get_nowait())
@@ -115,15 +128,15 @@ async def test_px4_camera_follows_gimbal_and_merges_fanned_out_commands() -> Non
         pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
         assert abs(pitch + 45.0) < 0.01 and cam.camera.records[0].pose.gimbal_pitch_deg == -45.0
         await asyncio.sleep(0.15)  # a later photo is a new image
-        transport, _ = await loop.create_datagram_endpoint(P, remote_addr=("127.0.0.1", port))
-        msg = px4.command_long_encode(
-            1, 100, mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 0, 0, 0, 0, 1, 0, 0
+        link.send(
+            px4.command_long_encode(
+                1, 100, mavlink.MAV_CMD_DO_DIGICAM_CONTROL, 0, 0, 0, 0, 0, 1, 0, 0
+            )
         )
-        transport.sendto(msg.pack(px4))
         await asyncio.sleep(0.3)
-        transport.close()
         assert len(cam.camera.records) == 2
     finally:
+        link.close()
         await cam.stop()
 
 
