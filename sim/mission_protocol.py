@@ -41,7 +41,7 @@ MAX_ITEMS = 10000
 IGNORE_QUIET_S = 1.5  # an ignored upload ends when its MISSION_COUNT retries stop this long
 
 
-_INT_FRAME = {0: 5, 3: 6, 10: 11}  # what PX4 returns for a global frame in MISSION_ITEM_INT
+INT_FRAME = {0: 5, 3: 6, 10: 11}  # what PX4 returns for a global frame in MISSION_ITEM_INT
 
 
 @dataclass(frozen=True)
@@ -285,7 +285,7 @@ class MissionServer:
         if int_mode:
             # Like PX4, which stores integer lat/lon: a global frame comes back as its *_INT
             # twin (3 GLOBAL_RELATIVE_ALT -> 6 GLOBAL_RELATIVE_ALT_INT, 0 -> 5, 10 -> 11).
-            frame = _INT_FRAME.get(it.frame, it.frame)
+            frame = INT_FRAME.get(it.frame, it.frame)
             m = self._mav.mission_item_int_encode(
                 sysid, compid, it.seq, frame, it.command, it.current, it.autocontinue,
                 it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype,

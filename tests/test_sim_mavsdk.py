@@ -13,8 +13,11 @@ import pytest
 
 from pnd_fly.sim import SimConfig, SimVehicle
 from pnd_fly.sim.frames import HomeFrame
+from pnd_fly.sim.mission_protocol import INT_FRAME
 
 HOME = (47.0707, 15.4395, 353.0)
+
+FLOAT_FRAME = {v: k for k, v in INT_FRAME.items()}  # *_INT frame -> its float twin
 
 
 def free_udp_port() -> int:
@@ -102,7 +105,7 @@ async def test_mavsdk_flies_survey_mission() -> None:
                 # PX4 returns a global frame as its *_INT twin (3 -> 6), as does the sim
                 return (
                     it.seq,
-                    {5: 0, 6: 3, 11: 10}.get(it.frame, it.frame),
+                    FLOAT_FRAME.get(it.frame, it.frame),
                     it.command,
                     it.param1,
                     it.param2,
