@@ -166,7 +166,8 @@ def _row(label: str, r: dict[str, Any]) -> str:
 
     err = r.get("camera_error_mean_m")
     return (
-        f"| {label} | {r['images']} | {r['registered']}/{r['images']} | {r['models']} "
+        f"| {label} | {r['images']} | {r['registered']}/{r['images']} "
+        f"| {r.get('cameras_within_50cm', '-')} | {r['models']} "
         f"| {f(c.get('at_0.10_m_pct'))} | {f(c.get('at_0.25_m_pct'))} "
         f"| {part('wall')} | {part('roof')} | {part('underside')} "
         f"| {f(r['points_within_5cm_pct'])} | {f(r['points_within_50cm_pct'])} "
@@ -212,10 +213,10 @@ def write_markdown(work: Path, path: Path, args) -> None:
             "",
             f"Plan time {p.get('plan_seconds')} s; planner's summary {p.get('plan_summary')}.",
             "",
-            "| network | images | registered | models | compl. @0.10 m % | compl. @0.25 m % "
+            "| network | images | registered | placed < 0.5 m | models | compl. @0.10 m % | compl. @0.25 m % "
             "| wall @0.25 % | roof @0.25 % | underside @0.25 % | points < 5 cm % "
             "| points < 50 cm % | camera error cm | points |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             _row("plan", p),
         ]
         orbits = sorted(

@@ -53,6 +53,7 @@ def test_good_plan_reconstructs_better_than_sparse_plan(tmp_path: Path) -> None:
     assert good.points > 5 * max(sparse.points, 1)
     assert good.points_within_5cm_pct > 90.0
     assert good.camera_error_mean_m < 0.05
+    assert good.cameras_within_50cm == good.registered
     assert (tmp_path / "good" / "images" / "view_0000.png").exists()
     # completeness of the observable surface: the connected network covers far more of it
     assert good.completeness_25cm_pct > 60.0
@@ -66,3 +67,31 @@ def test_good_plan_reconstructs_better_than_sparse_plan(tmp_path: Path) -> None:
         "points_within_5cm_pct",
         "camera_error_max_m",
     }
+
+
+def _fake_model(centres: np.ndarray, names: list[str]):
+    """A stand-in for a pycolmap reconstruction with these camera centres and no points."""
+    from types import SimpleNamespace
+
+    images = {
+        i: SimpleNamespace(name=n, has_pose=True, projection_center=lambda c=c: c)
+        for i, (n, c) in enumerate(zip(names, centres))
+    }
+    return SimpleNamespace(num_reg_images=lambda: len(images), images=images, points3D={})
+
+
+def test_a_model_that_registers_every_image_but_places_them_wrong_is_told_apart() -> None:
+    from pnd_fly.planner.evaluation.completeness import surface_samples
+    from pnd_fly.planner.evaluation.sfm import _score
+
+    mesh = gabled_house()
+    samples = surface_samples(mesh, 3.0, 2.0)
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-20.0, 20.0, size=(12, 3))
+    names = [f"view_{i:04d}.png" for i in range(len(pos))]
+    right = _score({0: _fake_model(0.3 * pos + 5.0, names)}, names, pos, mesh, samples)
+    assert right["registered"] == 12 and right["cameras_within_50cm"] == 12
+    folded = pos * np.array([1.0, 1.0, -1.0])  # a mirror: no similarity maps it back
+    wrong = _score({0: _fake_model(folded, names)}, names, pos, mesh, samples)
+    assert wrong["registered"] == 12 and wrong["cameras_within_50cm"] < 6
+    assert wrong["camera_error_mean_m"] > 1.0

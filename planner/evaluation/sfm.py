@@ -16,7 +16,9 @@ the camera's intrinsics scaled by 1/downscale) and the renders go through COLMAP
    Umeyama's closed form, planned centres as targets);
 5. the paper's table: registered images, 3D points, % of points within 5 cm and 50 cm of the
    rendered scene (building and ground; trimesh closest-point distance), camera centre error
-   mean/max after alignment, the number of models; and the completeness of the observable
+   mean/max after alignment, the cameras placed within 0.5 m of their planned centre (a model
+   that registers every image can still be wrong: all registered, few placed), the number of
+   models; and the completeness of the observable
    building surface at 0.10 and 0.25 m, in total, per surface class and per height band
    (`completeness.py`).
 
@@ -79,6 +81,10 @@ class SfmResult:
     downscale: int
     texture_cell_m: float
     pairs_matched: int
+    # registered cameras within 0.5 m of their planned centre after the alignment: a model can
+    # register every image and still be wrong (a fold, a planar ambiguity); this says how many
+    # of them it placed right
+    cameras_within_50cm: int = 0
     completeness: dict[str, Any] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
 
@@ -101,6 +107,7 @@ class SfmResult:
             "points_within_50cm_pct": round(self.points_within_50cm_pct, 2),
             "camera_error_mean_m": _round(self.camera_error_mean_m, 4),
             "camera_error_max_m": _round(self.camera_error_max_m, 4),
+            "cameras_within_50cm": self.cameras_within_50cm,
             "models": self.models,
             "downscale": self.downscale,
             "texture_cell_m": round(self.texture_cell_m, 4),
@@ -408,6 +415,7 @@ def _score(
         "points_within_50cm_pct": 0.0,
         "camera_error_mean_m": math.nan,
         "camera_error_max_m": math.nan,
+        "cameras_within_50cm": 0,
     }
     if not models:
         return empty
@@ -428,6 +436,7 @@ def _score(
     err = np.linalg.norm(s * est_a @ R.T + t - truth_a, axis=1)
     out["camera_error_mean_m"] = float(err.mean())
     out["camera_error_max_m"] = float(err.max())
+    out["cameras_within_50cm"] = int(np.count_nonzero(err <= 0.5))
     if len(xyz):
         aligned = s * xyz @ R.T + t
         out["completeness"] = completeness(samples, aligned)

@@ -210,6 +210,10 @@ def _print_table(results: list[dict[str, Any]]) -> None:
                 lambda r: _fmt((r["sfm"] or {}).get("camera_error_mean_m"), 3),
             ),
             (
+                "SfM cameras within 0.5 m",
+                lambda r: _fmt((r["sfm"] or {}).get("cameras_within_50cm")),
+            ),
+            (
                 "SfM camera error max (m)",
                 lambda r: _fmt((r["sfm"] or {}).get("camera_error_max_m"), 3),
             ),
