@@ -23,7 +23,11 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, yaw_pitch_from_look
+from pnd_fly.planner.orientation import (
+    R_world_from_cam_from_yaw_pitch,
+    yaw_pitch_from_look,
+    yaw_pitch_from_R,
+)
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.visibility import RAY_EPS_M
 
@@ -255,10 +259,7 @@ def with_fixed(
     the nearest triangle centre of `sub`."""
     pos = np.asarray(positions, dtype=float).reshape(-1, 3)
     R = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
-    yaw, pitch = yaw_pitch_from_look(R[:, :, 2])
-    vertical = np.hypot(R[:, 0, 2], R[:, 1, 2]) <= 1e-6
-    # a vertical view's yaw is its image's: the right axis is (sin yaw, -cos yaw, 0)
-    yaw = np.where(vertical, np.arctan2(R[:, 0, 0], -R[:, 1, 0]), yaw)
+    yaw, pitch = yaw_pitch_from_R(R)
     k = len(pos)
     return Candidates(
         positions=np.concatenate([c.positions, pos]),

@@ -37,6 +37,15 @@ def yaw_pitch_from_look(
     return yaw, pitch
 
 
+def yaw_pitch_from_R(R_world_from_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3, 3) zero-roll R_world_from_cam -> (k,) yaw and (k,) pitch in rad. The yaw of a
+    vertical view is its image's: the right axis is (sin yaw, -cos yaw, 0)."""
+    R = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
+    yaw, pitch = yaw_pitch_from_look(R[:, :, 2])
+    vertical = np.hypot(R[:, 0, 2], R[:, 1, 2]) <= 1e-6
+    return np.where(vertical, np.arctan2(R[:, 0, 0], -R[:, 1, 0]), yaw), pitch
+
+
 def look_at(positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(k, 3) camera centres and (k, 3) targets (local) -> (k, 3, 3) zero-roll R_world_from_cam."""
     yaw, pitch = yaw_pitch_from_look(np.asarray(targets) - np.asarray(positions))

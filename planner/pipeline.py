@@ -28,7 +28,7 @@ from pnd_fly.planner import candidates as cand
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.orbit import plan_orbit_layout
-from pnd_fly.planner.orientation import yaw_pitch_from_look
+from pnd_fly.planner.orientation import yaw_pitch_from_R
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.viewpoints import Viewpoint
 
@@ -241,8 +241,7 @@ def plan_viewpoints(
                 views=params.views,
             )
         pos, R = layout.positions_local_m, layout.R_world_from_cam
-        look = R[:, :, 2]
-        yaw, pitch = yaw_pitch_from_look(look)
+        yaw, pitch = yaw_pitch_from_R(R)
         vps = [
             Viewpoint(
                 i,

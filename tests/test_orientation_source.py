@@ -5,19 +5,16 @@ vehicle's attitude, which must never show as a gimbal pitch error."""
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_report import PLANNED, capture, planned_header
 
 from pnd_fly.mission.fly.flightlog import FlightLogWriter, read_flight_log
 from pnd_fly.mission.fly.telemetry import capture_orientation
 from pnd_fly.mission.report.analysis import analyze_flight_log
 from pnd_fly.sim.camera import q_from_euler
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_report import PLANNED, capture, planned_header
 
 
 def q_pitch(pitch_deg: float, yaw_deg: float = 90.0) -> list[float]:

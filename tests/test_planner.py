@@ -17,7 +17,11 @@ from pnd_fly.errors import MeshError
 from pnd_fly.planner import candidates, clustering, uncertainty, visibility
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera, load_camera
-from pnd_fly.planner.orientation import look_at
+from pnd_fly.planner.orientation import (
+    R_world_from_cam_from_yaw_pitch,
+    look_at,
+    yaw_pitch_from_R,
+)
 from pnd_fly.planner.pipeline import PlanParams
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.selection import select_views
@@ -88,6 +92,14 @@ def test_visibility_blocked_by_occluder():
     assert (1, 1) in seen  # beside it
     assert (0, 1) not in seen  # outside the frustum of camera 0? no: too oblique
     assert pairs.angle_rad[pairs.tri == 1][0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_yaw_and_pitch_come_back_from_the_rotation_even_for_vertical_views():
+    yaw = np.array([0.3, -2.0, 1.1, 3.0, -0.7])
+    pitch = np.array([0.2, -np.pi / 2, -np.pi / 2, np.pi / 2, -0.4])  # nadir, zenith included
+    yaw_back, pitch_back = yaw_pitch_from_R(R_world_from_cam_from_yaw_pitch(yaw, pitch))
+    assert np.allclose(pitch_back, pitch)
+    assert np.allclose(np.angle(np.exp(1j * (yaw_back - yaw))), 0.0, atol=1e-9)
 
 
 def test_bin_assignment():

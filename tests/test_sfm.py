@@ -75,7 +75,7 @@ def _fake_model(centres: np.ndarray, names: list[str]):
 
     images = {
         i: SimpleNamespace(name=n, has_pose=True, projection_center=lambda c=c: c)
-        for i, (n, c) in enumerate(zip(names, centres))
+        for i, (n, c) in enumerate(zip(names, centres, strict=True))
     }
     return SimpleNamespace(num_reg_images=lambda: len(images), images=images, points3D={})
 
