@@ -61,3 +61,19 @@ def test_downscale_and_world_fixed_texture() -> None:
     assert np.array_equal(albedo(pts, 0.05), albedo(pts.copy(), 0.05))
     a = albedo(pts, 0.05)
     assert a.min() >= 0.0 and a.max() <= 1.0 and a.std() > 0.1
+
+
+def test_the_texture_never_repeats() -> None:
+    """A periodic texture makes SIFT match a wall with a shifted copy of itself (the old 64-cell
+    table repeated every 6.4-102 m: 0.83 correlation 12.8 m up a wall, models folded)."""
+    from pnd_fly.planner.evaluation.render import albedo
+
+    rng = np.random.default_rng(5)
+    wall = np.c_[np.full(4000, 3.0), rng.uniform(0.0, 12.0, (4000, 2))]
+    a = albedo(wall, 0.1)
+    assert np.corrcoef(a, albedo(wall + np.array([0.0, 0.0, 0.02]), 0.1))[0, 1] > 0.5  # smooth
+    for axis in range(3):
+        for shift in (6.4, 12.8, 25.6, 51.2, 102.4):
+            moved = wall.copy()
+            moved[:, axis] += shift
+            assert abs(np.corrcoef(a, albedo(moved, 0.1))[0, 1]) < 0.1, (axis, shift)

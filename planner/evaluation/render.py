@@ -52,36 +52,43 @@ def with_ground_plane(
     )
 
 
-_LATTICE = 64
-_MASK = _LATTICE - 1
-_TABLES = (np.random.default_rng(20120201).random((_OCTAVES, _LATTICE, _LATTICE, _LATTICE))).astype(
-    np.float32
+_SALT = np.uint64(0xD6E8FEB86659FD93)
+_PRIMES = (
+    np.uint64(0x9E3779B97F4A7C15),
+    np.uint64(0xC2B2AE3D27D4EB4F),
+    np.uint64(0x165667B19E3779F9),
 )
-"""Random lattice values per octave (fixed seed: the texture is the same in every run)."""
-_OFFSETS = np.random.default_rng(20120202).random((_OCTAVES, 3)) * _LATTICE
-"""Per-octave lattice offsets (cells), so octaves' lattices do not line up."""
+
+
+def _hash_value(h: np.ndarray) -> np.ndarray:
+    """(k,) uint64 keys -> (k,) float32 in [0, 1): the splitmix64 finaliser."""
+    h = (h ^ (h >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    h = (h ^ (h >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    h ^= h >> np.uint64(31)
+    return (h >> np.uint64(40)).astype(np.float32) * np.float32(1.0 / (1 << 24))
 
 
 def value_noise(points_local_m: np.ndarray, cell_m: float, octave: int = 0) -> np.ndarray:
     """Smooth value noise in [0, 1) at (k, 3) points with lattice spacing `cell_m` (m).
 
-    Trilinear interpolation (smoothstep fade) of the random values of octave `octave`'s table,
-    which repeats every `_LATTICE` cells. Returns (k,) float32.
+    Trilinear interpolation (smoothstep fade) of random lattice values: a hash of the integer
+    lattice coordinates and the octave (fixed: the same texture in every run). It never
+    repeats; the 64-cell lookup table used before did, and a wall's texture came back every
+    12.8 m: SIFT matched the copies on tall walls and the models folded. Returns (k,) float32.
     """
-    q = np.asarray(points_local_m, dtype=np.float64) / cell_m + _OFFSETS[octave]
+    q = np.asarray(points_local_m, dtype=np.float64) / cell_m
     base = np.floor(q)
     f = (q - base).astype(np.float32)
     f = f * f * (3.0 - 2.0 * f)
-    i0 = base.astype(np.int64) & _MASK
-    i1 = (i0 + 1) & _MASK
-    table = _TABLES[octave].ravel()
-    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
-    z0, z1 = i0[:, 2], i1[:, 2]
-    out = np.zeros(len(q), dtype=np.float32)
-    for ix, wx in ((i0[:, 0], 1.0 - fx), (i1[:, 0], fx)):
-        for iy, wy in ((i0[:, 1], 1.0 - fy), (i1[:, 1], fy)):
-            row = (ix * _LATTICE + iy) * _LATTICE
-            out += (wx * wy) * (table[row + z0] + fz * (table[row + z1] - table[row + z0]))
+    with np.errstate(over="ignore"):
+        keys = [base[:, a].astype(np.int64).astype(np.uint64) * _PRIMES[a] for a in range(3)]
+        kx, ky = keys[0] + np.uint64(octave + 1) * _SALT, keys[1]
+        out = np.zeros(len(q), dtype=np.float32)
+        for hx, wx in ((kx, 1.0 - f[:, 0]), (kx + _PRIMES[0], f[:, 0])):
+            for hy, wy in ((ky, 1.0 - f[:, 1]), (ky + _PRIMES[1], f[:, 1])):
+                v0 = _hash_value(hx + hy + keys[2])
+                v1 = _hash_value(hx + hy + keys[2] + _PRIMES[2])
+                out += (wx * wy) * (v0 + f[:, 2] * (v1 - v0))
     return out
 
 
