@@ -8,6 +8,7 @@ needs). Each network goes through `run_sfm_check` (renders with a textured groun
 COLMAP SIFT + incremental mapping) and the completeness of the observable surface.
 
     nice -n 10 .venv/bin/python bench/bench_quality.py [--buildings house,eaves] [--downscale 6]
+        [--variants seeded,spacing-0.25]   # plan variants (VARIANTS) measured next to the plan
 
 Results per building go to WORK/<building>.json (a rerun skips finished networks); the tables
 are written to bench/bench_quality.md from every result in WORK.
@@ -38,6 +39,19 @@ from pnd_fly.planner.orbit import plan_orbit
 from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
 
 ORBIT_REFERENCE = 89
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    # plan variants measured next to the default plan (`--variants`): PlanParams fields
+    "seeded": {"skeleton_overlap": 0.3, "target": 0.99},
+    "spacing-0.25": {"candidate_spacing": 0.25},
+    "quality-options": {
+        "match_angle_deg": 30.0,
+        "oblique_deg": (15.0, 30.0),
+        "max_pitch_deg": 0.0,
+        "count_all": True,
+        "min_gain": 0.002,
+    },
+}
 
 
 def _record(result: Any, seconds: float | None = None) -> dict[str, Any]:
@@ -93,34 +107,21 @@ def run_building(building: str, args, camera, work: Path) -> dict[str, Any]:
         write_json_atomic(out_file, done)
 
     nets = done["networks"]
-    if args.quality and "plan-quality" not in nets:
-        q = replace(
-            params,
-            match_angle_deg=30.0,
-            oblique_deg=(15.0, 30.0),
-            max_pitch_deg=0.0,
-            count_all=True,
-            min_gain=0.002,
-        )
-        vps, _ = plan_viewpoints(mesh, camera, q)
-        pos = np.array([v.position_local_m for v in vps])
-        R = np.array([v.R_world_from_cam for v in vps])
-        nets["plan-quality"] = _sfm("plan-quality", pos, R, camera, mesh, samples, bdir, args)
-        save()
-    if "plan" not in nets or args.replan:
+    for key, variant in [("plan", {})] + [(f"plan:{v}", VARIANTS[v]) for v in args.variants]:
+        if key in nets and not args.replan:
+            continue
         t0 = time.perf_counter()
-        vps, summary = plan_viewpoints(mesh, camera, params)
+        vps, summary = plan_viewpoints(mesh, camera, replace(params, **variant))
         seconds = time.perf_counter() - t0
         pos = np.array([v.position_local_m for v in vps])
         R = np.array([v.R_world_from_cam for v in vps])
-        rec = _sfm("plan", pos, R, camera, mesh, samples, bdir, args)
+        rec = _sfm(key, pos, R, camera, mesh, samples, bdir, args)
         rec["plan_seconds"] = round(seconds, 1)
         rec["plan_summary"] = {
             k: summary.get(k)
             for k in ("selected", "reconstructed_pct", "reconstructed_all_pct", "image_blocks")
         }
-        rec["low_pitched_up"] = int(np.sum(pos[:, 2] < params.min_height_m + 0.5))
-        nets["plan"] = rec
+        nets[key] = rec
         save()
     n_plan = nets["plan"]["images"]
     goal = nets["plan"]["completeness"].get("at_0.25_m_pct") or 0.0
@@ -182,6 +183,8 @@ def _reach(plan: dict[str, Any], nets: dict[str, Any], orbits: list[str]) -> str
         int(k.split("-")[1]): nets[k]["completeness"].get("at_0.25_m_pct") or 0.0 for k in orbits
     }
     reach = sorted(n for n, c in got.items() if c >= goal)
+    if not got:
+        return "no orbit measured yet"
     if not reach:
         return f"none of the measured orbits (up to {max(got)} images)"
     below = [n for n in got if n < reach[0]]
@@ -194,7 +197,8 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "",
         f"LX3 (3648 x 2736 px) rendered at 1/{args.downscale} "
         f"({3648 // args.downscale} x {2736 // args.downscale} px), {args.features} SIFT "
-        f"features per image (first octave {args.octave}), textured ground plane; 8 mm GSD, 3 m "
+        f"features per image (first octave {args.octave}), a texture without period (hashed value "
+        "noise) on the building and a ground plane; 8 mm GSD, 3 m "
         "margin, 2 m minimum "
         "height. Completeness: share of the observable building surface within 0.10 / 0.25 m "
         "of a reconstructed point (planner/evaluation/completeness.py); accuracy: points within "
@@ -211,7 +215,8 @@ def write_markdown(work: Path, path: Path, args) -> None:
             f"## {data['building']} ({data['faces']} faces, {' x '.join(map(str, data['extent_m']))}"
             f" m, {data['observable_pct']} % observable)",
             "",
-            f"Plan time {p.get('plan_seconds')} s; planner's summary {p.get('plan_summary')}.",
+            f"Plan time {p.get('plan_seconds') or '-'} s; planner's summary "
+            f"{p.get('plan_summary') or '-'}.",
             "",
             "| network | images | registered | placed < 0.5 m | models | compl. @0.10 m % | compl. @0.25 m % "
             "| wall @0.25 % | roof @0.25 % | underside @0.25 % | points < 5 cm % "
@@ -222,10 +227,9 @@ def write_markdown(work: Path, path: Path, args) -> None:
         orbits = sorted(
             (k for k in nets if k.startswith("orbit-")), key=lambda k: int(k.split("-")[1])
         )
-        if "plan-quality" in nets:
-            lines.append(_row("plan, quality options", nets["plan-quality"]))
-        if "plan-skeleton" in nets:
-            lines.append(_row("plan, seeded (--skeleton 0.5 --target 0.99)", nets["plan-skeleton"]))
+        for key in sorted(k for k in nets if k.startswith("plan:")):
+            name = key[len("plan:") :]
+            lines.append(_row(f"plan, {name} {VARIANTS.get(name, '')}", nets[key]))
         lines += [_row(k, nets[k]) for k in orbits]
         lines += ["", f"Orbit reaching the plan's completeness @0.25 m: {_reach(p, nets, orbits)}."]
         lines.append("")
@@ -251,9 +255,15 @@ def main() -> None:
     ap.add_argument("--md", type=Path, default=Path(__file__).with_name("bench_quality.md"))
     ap.add_argument("--replan", action="store_true", help="plan again even if a result exists")
     ap.add_argument(
-        "--quality", action="store_true", help="also the plan with the quality options on"
+        "--variants",
+        default="",
+        help=f"plan variants measured too, comma-separated: {', '.join(VARIANTS)}",
     )
     args = ap.parse_args()
+    args.variants = [v for v in args.variants.split(",") if v]
+    unknown = sorted(set(args.variants) - set(VARIANTS))
+    if unknown:
+        raise SystemExit(f"unknown variants {unknown} (have {', '.join(VARIANTS)})")
     camera = load_camera("lx3")
     args.work.mkdir(parents=True, exist_ok=True)
     if args.md_only:
