@@ -71,6 +71,75 @@ def _jacobian_rows(h: Histograms, pair_idx: np.ndarray, R: np.ndarray, camera: C
     return projection_jacobian_rows(Rk, Xc[:, 0] / z, Xc[:, 1] / z, z, camera.fx_px, camera.fy_px)
 
 
+def _runs(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Concatenated starts[i]:ends[i] (int64), as `clustering.ranges` for explicit ends."""
+    keep = ends > starts
+    starts, ends = starts[keep], ends[keep]
+    if len(starts) == 0:
+        return np.zeros(0, dtype=np.int64)
+    counts = ends - starts
+    step = np.ones(int(counts.sum()), dtype=np.int64)
+    step[0] = starts[0]
+    step[np.cumsum(counts[:-1])] = starts[1:] - ends[:-1] + 1
+    return np.cumsum(step, out=step)
+
+
+class _OpenPairs:
+    """The pairs of the cameras whose overlap may still matter (`open_cam`), by triangle: each
+    triangle's run of pair positions (of `h`, in triangle order) is compacted to the pairs of
+    open cameras whenever it is read (cameras only ever close), so the overlap update reads
+    about the pairs of open cameras instead of every pair of the triangles a chosen camera sees.
+    """
+
+    def __init__(self, h: Histograms) -> None:
+        self.h = h
+        # (p,) positions; triangle t's open pairs are pos[tri_ptr[t]:end[t]]
+        self.pos = np.arange(len(h), dtype=np.int32 if len(h) < 2**31 else np.int64)
+        self.end = h.tri_ptr[1:].copy()  # (n_tris,)
+
+    def shared(self, tris: np.ndarray, open_cam: np.ndarray) -> np.ndarray:
+        """Positions (in triangle order, as `ranges(h.tri_ptr, tris)` filtered) of the pairs of
+        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool)."""
+        h, start = self.h, self.h.tri_ptr[tris]
+        ptr = np.zeros(len(tris) + 1, dtype=np.int64)  # the runs read, in `idx` below
+        np.cumsum(self.end[tris] - start, out=ptr[1:])
+        idx = self.pos[_runs(start, self.end[tris])]
+        keep = open_cam[h.cam[idx]]
+        idx = idx[keep]
+        kept_before = np.zeros(len(keep) + 1, dtype=np.int64)
+        np.cumsum(keep, out=kept_before[1:])
+        self.end[tris] = start + kept_before[ptr[1:]] - kept_before[ptr[:-1]]
+        self.pos[_runs(start, self.end[tris])] = idx
+        return idx.astype(np.int64)
+
+
+def _overlap_with_new(
+    h: Histograms,
+    shared: np.ndarray,
+    cell_in_new: np.ndarray,
+    cells_seen: np.ndarray,
+    c: int,
+    min_shared: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Overlap of the cameras of the pairs `shared` with the new camera c (module docstring):
+    (m,) the cameras sharing at least `min_shared` (and one) triangle centres with c, and (m,)
+    their overlap; every other camera's is 0. `cell_in_new` (n_tris,): the cell of each
+    triangle centre in c's image; `cells_seen` (n_cams,): cells each camera's centres occupy.
+    The distinct-cell table is (m x cells), not (cameras x cells)."""
+    sc = h.cam[shared]
+    counts = np.bincount(sc, minlength=h.n_cams)
+    cams = np.flatnonzero(counts >= max(min_shared, 1))
+    keep = counts[sc] >= max(min_shared, 1)
+    sc, shared = sc[keep], shared[keep]
+    local = np.zeros(h.n_cams, dtype=np.int64)
+    local[cams] = np.arange(len(cams))
+    lc = local[sc]
+    n_cells = h.grid[0] * h.grid[1]
+    in_other = distinct_per_camera(lc, h.cell[shared], len(cams), n_cells) / cells_seen[cams]
+    in_new = distinct_per_camera(lc, cell_in_new[h.tri[shared]], len(cams), n_cells)
+    return cams, np.minimum(in_other, in_new / cells_seen[c])
+
+
 def monte_carlo_threshold(
     h: Histograms,
     R: np.ndarray,
@@ -144,7 +213,8 @@ def select_views(
     reconstructable = np.bincount(tri, minlength=n_tris) >= 1 if count_all else in_hist_ok
     n_wide = np.zeros(n_tris, dtype=np.int64)
     history: list[int] = []
-    n_target = target * max(int(reconstructable.sum()), 1)
+    n_counted = max(int(reconstructable.sum()), 1)
+    n_target = target * n_counted
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
 
     active = h.in_hist.copy()
@@ -159,7 +229,6 @@ def select_views(
     axis = R[:, :, 2]
     match_cos = -2.0 if match_angle_deg is None else float(np.cos(np.radians(match_angle_deg)))
     gx, gy = h.grid
-    n_cells = gx * gy
     cell_in_new = np.full(n_tris, -1, dtype=np.int64)
 
     def deactivate(idx: np.ndarray) -> None:
@@ -169,11 +238,9 @@ def select_views(
             np.bincount(cam[idx], minlength=n_cams)
         )
 
-    def occupied(cams: np.ndarray, cells: np.ndarray) -> np.ndarray:
-        """(n_cams,) number of distinct image cells among the pairs (cams, cells)."""
-        return distinct_per_camera(cams, cells, n_cams, n_cells)
-
-    cells_seen = np.maximum(occupied(cam, cell), 1)
+    cells_seen = np.maximum(distinct_per_camera(cam, cell, n_cams, gx * gy), 1)
+    open_pairs = _OpenPairs(h)
+    n_done = 0  # reconstructed triangles among the counted ones
 
     selected: list[int] = []
     overlaps: list[float] = []
@@ -227,29 +294,26 @@ def select_views(
         if len(newly):
             deactivate(ranges(h.tri_ptr, newly))
         support[c] = 0
+        n_done += int(np.count_nonzero(reconstructable[newly]))
         # Overlap of every other candidate with c, over the triangle centres both see.
         t_all = tri[own_all]
         cell_in_new[t_all] = cell[own_all]
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
-        shared = ranges(h.tri_ptr, t_all)  # positions in triangle order
-        shared = shared[open_cam[cam[shared]]]
-        sc, st = cam[shared], tri[shared]
-        in_other = occupied(sc, cell[shared]) / cells_seen
-        in_new = occupied(sc, cell_in_new[st]) / cells_seen[c]
-        ov = np.minimum(in_other, in_new)
-        ov[np.bincount(sc, minlength=n_cams) < min_shared] = 0.0
-        np.maximum(best_overlap, ov, out=best_overlap)
-        np.maximum(best_match, np.where(axis @ axis[c] >= match_cos, ov, 0.0), out=best_match)
+        shared = open_pairs.shared(t_all, open_cam)  # positions in triangle order
+        cams, ov = _overlap_with_new(h, shared, cell_in_new, cells_seen, c, min_shared)
+        best_overlap[cams] = np.maximum(best_overlap[cams], ov)
+        near = (axis @ axis[c])[cams] >= match_cos
+        best_match[cams] = np.maximum(best_match[cams], np.where(near, ov, 0.0))
         cell_in_new[t_all] = -1
         if count_all:  # condition 3: seen by two selected cameras (no histogram to judge by)
             n_wide[t_all] += 1
             w = t_all[~in_hist_ok[t_all] & (done[t_all] == 0) & (n_wide[t_all] >= 2)]
             done[w] = 3
-        n_done = int(np.count_nonzero(done[reconstructable]))
+            n_done += int(np.count_nonzero(reconstructable[w]))
         history.append(n_done)
         if progress:
-            progress(len(selected), n_done / max(int(reconstructable.sum()), 1))
+            progress(len(selected), n_done / n_counted)
         if forced:
             continue
         if n_done >= n_target:
@@ -258,7 +322,6 @@ def select_views(
         if max_views is not None and len(selected) >= max_views:
             stop = "view limit reached"
             break
-        n_counted = max(int(reconstructable.sum()), 1)
         if min_gain > 0 and len(history) > patience:
             if history[-1] - history[-1 - patience] < min_gain * n_counted:
                 stop = f"last {patience} views added < {min_gain:.1%} of the surface"
