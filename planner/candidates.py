@@ -64,9 +64,11 @@ def smoothed_normals(sub: trimesh.Trimesh, radius_m: float) -> np.ndarray:
     pairs = tree.query_pairs(radius_m, output_type="ndarray")
     w = sub.area_faces
     acc = normals * w[:, None]
-    for a, b in ((pairs[:, 0], pairs[:, 1]), (pairs[:, 1], pairs[:, 0])):
+    weighted = acc.T.copy()  # (3, n): contiguous columns gather ~2x faster
+    first, second = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+    for a, b in ((first, second), (second, first)):
         for k in range(3):
-            acc[:, k] += np.bincount(a, normals[b, k] * w[b], len(centres))
+            acc[:, k] += np.bincount(a, weighted[k][b], len(centres))
     out = acc / np.linalg.norm(acc, axis=1, keepdims=True)
     bad = ~np.all(np.isfinite(out), axis=1) | (np.einsum("ij,ij->i", out, normals) < 0.1)
     out[bad] = normals[bad]
@@ -90,31 +92,105 @@ def tilted_up(normals: np.ndarray, angle_rad: float) -> np.ndarray:
     return np.where(ok[:, None], out, normals)
 
 
+MAX_GRID_CELLS = 1 << 25  # the voxel grid of `VertexClearance` (1 byte per cell)
+
+
+class VertexClearance:
+    """Which points are farther than `radius_m` from every one of `vertices` (n, 3) (m), among
+    points within `reach_m` of the vertices' bounding box: the KD-tree's answer (nearest vertex
+    farther than `radius_m`), mostly decided without it.
+
+    A voxel grid of cell `radius_m` / 3 marks the cells within `radius_m` (box to box) of a cell
+    holding a vertex, and those within `radius_m` of one by their farthest corners: a point
+    outside the first is clear, one inside the second is not, and only the points in between
+    are queried on the tree (a query costs a tree descent each, even far from every vertex).
+    Decisions keep 1 um of slack, so the answer is the tree's. A grid that would exceed
+    `MAX_GRID_CELLS` is not built (every point goes to the tree)."""
+
+    def __init__(self, vertices: np.ndarray, radius_m: float, reach_m: float) -> None:
+        self.tree = cKDTree(vertices)
+        self.radius_m = radius_m
+        self.state: np.ndarray | None = None  # 0 clear, 1 undecided, 2 blocked
+        h, tol = radius_m / 3.0, 1e-6
+        if len(vertices) == 0 or radius_m <= 0:
+            return
+        self.h, self.lo = h, vertices.min(axis=0) - reach_m - h
+        dims = np.floor((vertices.max(axis=0) + reach_m + h - self.lo) / h) + 1
+        if float(np.prod(dims)) > MAX_GRID_CELLS:
+            return
+        dims = dims.astype(np.int64)
+        occupied = np.unique(np.floor((vertices - self.lo) / h).astype(np.int64), axis=0)
+        d = np.stack(np.meshgrid(*[np.arange(-4, 5)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        box_min = h * np.sqrt((np.maximum(np.abs(d) - 1, 0) ** 2).sum(axis=1))
+        box_max = h * np.sqrt(((np.abs(d) + 1) ** 2).sum(axis=1))
+        state = np.zeros(dims, dtype=np.int8)
+        for offsets, value in (
+            (d[box_min <= radius_m + tol], 1),
+            (d[box_max <= radius_m - tol], 2),
+        ):
+            for o in offsets:  # one vectorised write per offset (<= 729)
+                cells = occupied + o
+                cells = cells[np.all((cells >= 0) & (cells < dims), axis=1)]
+                state[cells[:, 0], cells[:, 1], cells[:, 2]] = value
+        self.state = state
+
+    def clear(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bool for points (k, 3) (m): no vertex within `radius_m`."""
+        r = self.radius_m
+        if len(points) == 0 or self.tree.n == 0:
+            return np.ones(len(points), dtype=bool)
+        if self.state is None:
+            near, _ = self.tree.query(points, distance_upper_bound=r + 1e-9)
+            return near > r
+        q = np.floor((points - self.lo) / self.h).astype(np.int64)
+        dims = np.array(self.state.shape)
+        inside = np.all((q >= 0) & (q < dims), axis=1)
+        s = np.ones(len(points), dtype=np.int8)  # outside the grid: the tree decides
+        s[inside] = self.state[q[inside, 0], q[inside, 1], q[inside, 2]]
+        clear = s == 0
+        todo = np.flatnonzero(s == 1)
+        near, _ = self.tree.query(points[todo], distance_upper_bound=r + 1e-9)
+        clear[todo] = near > r
+        return clear
+
+
 def _feasible_distance(
     caster: RayCaster,
-    tree: cKDTree,
-    slack: float,
+    margin: VertexClearance,
     centres: np.ndarray,
     dirs: np.ndarray,
     grid: np.ndarray,
     distance_m: float,
-    margin_m: float,
     min_z_m: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For k triangle centres (k, 3) and placement directions (k, 3): the feasible distance
     closest to d on `grid` (ties to the larger), (k,) m; (k,) bool some distance is feasible;
-    (k,) bool no distance is clear of the margin and unoccluded."""
+    (k,) bool no distance is clear of the margin and unoccluded.
+
+    Feasible: unoccluded from Tc, clear of the margin (`margin`), at least at `min_z_m`. The
+    margin is tested lazily, distance by distance from the closest to d, only for the
+    triangles without a feasible distance yet (most have one at d itself)."""
     # Occlusion from Tc along the direction: the candidate lies before the first surface hit.
     _, hit = caster.first_hit(centres + RAY_EPS_M * dirs, dirs)
-    pts = centres[:, None, :] + grid[None, :, None] * dirs[:, None, :]  # (k, g, 3)
-    near, _ = tree.query(pts.reshape(-1, 3), distance_upper_bound=margin_m + slack + 1e-9)
-    clear = (near > margin_m + slack).reshape(pts.shape[:2])
-    unoccluded = grid[None, :] < hit[:, None] - RAY_EPS_M
-    feasible = clear & unoccluded & (pts[..., 2] >= min_z_m)
-    score = np.where(feasible, np.abs(grid[None, :] - distance_m) - 1e-9 * grid[None, :], np.inf)
-    best = score.argmin(axis=1)
-    any_ok = np.isfinite(score[np.arange(len(dirs)), best])
-    return grid[best], any_ok, ~(clear & unoccluded).any(axis=1)
+    k = len(dirs)
+    unoccluded = grid[None, :] < hit[:, None] - RAY_EPS_M  # (k, g)
+    z_ok = centres[:, 2:3] + grid[None, :] * dirs[:, 2:3] >= min_z_m
+    best = np.full(k, -1, dtype=np.int64)
+    todo = np.arange(k)
+    for j in np.argsort(np.abs(grid - distance_m) - 1e-9 * grid, kind="stable"):
+        rows = todo[unoccluded[todo, j] & z_ok[todo, j]]
+        if len(rows):
+            ok = margin.clear(centres[rows] + grid[j] * dirs[rows])
+            best[rows[ok]] = j
+            todo = todo[best[todo] < 0]
+    any_ok = best >= 0
+    # No distance clear and unoccluded at all (a feasible one is): test the rest's other ones.
+    no_clear = ~any_ok
+    rows, cols = np.nonzero(unoccluded[todo] & ~z_ok[todo])
+    rows = todo[rows]
+    ok = margin.clear(centres[rows] + grid[cols][:, None] * dirs[rows])
+    no_clear[rows[ok]] = False
+    return grid[np.maximum(best, 0)], any_ok, no_clear
 
 
 def _pitch_ok(dirs: np.ndarray, camera: Camera, max_pitch_deg: float) -> np.ndarray:
@@ -193,14 +269,14 @@ def place_candidates(
     t_max = gsd_max_factor * distance_m
     grid = np.unique(np.concatenate([[distance_m], np.linspace(margin_m, t_max, steps)]))
     grid = grid[(grid >= margin_m) & (grid <= t_max)]
-    tree = cKDTree(sub.vertices)
     slack = float(sub.edges_unique_length.max()) / np.sqrt(3.0)
+    margin = VertexClearance(sub.vertices, margin_m + slack, float(grid.max(initial=0.0)))
     min_z = ground_z_m + min_height_m
     idx = np.flatnonzero(gimbal_ok)
     t_all = np.zeros(n)
     ok = np.zeros(n, dtype=bool)
     t_all[idx], ok[idx], no_clear = _feasible_distance(
-        caster, tree, slack, centres[idx], dirs[idx], grid, distance_m, margin_m, min_z
+        caster, margin, centres[idx], dirs[idx], grid, distance_m, min_z
     )
     dropped["inside_margin_or_occluded"] = int(no_clear.sum())
     dropped["below_min_height"] = int((~ok[idx] & ~no_clear).sum())
@@ -213,7 +289,7 @@ def place_candidates(
         if len(todo) == 0:
             continue
         t_new, ok_new, _ = _feasible_distance(
-            caster, tree, slack, centres[todo], tilted, grid, distance_m, margin_m, min_z
+            caster, margin, centres[todo], tilted, grid, distance_m, min_z
         )
         hit = todo[ok_new]
         dirs[hit], t_all[hit], ok[hit] = tilted[ok_new], t_new[ok_new], True

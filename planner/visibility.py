@@ -16,6 +16,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 from pnd_fly.errors import PlanningError
@@ -67,6 +68,7 @@ class Blocks:
     radius: np.ndarray  # (nb,) max distance of a centre from `centre`
     axis: np.ndarray  # (nb, 3) unit mean normal
     spread_rad: np.ndarray  # (nb,) max angle between a normal and `axis`
+    tree: cKDTree  # of `centre`: the blocks near a camera chunk, without testing all of them
 
     @classmethod
     def build(cls, centres: np.ndarray, normals: np.ndarray, size_m: float) -> Blocks:
@@ -91,7 +93,7 @@ class Blocks:
         cos = np.clip(np.einsum("ij,ij->i", normals, axis[block]), -1.0, 1.0)
         spread = np.zeros(nb)
         np.maximum.at(spread, block, np.arccos(cos))
-        return cls(order, ptr, centre, radius, axis, spread)
+        return cls(order, ptr, centre, radius, axis, spread, cKDTree(centre))
 
     def candidates(
         self,
@@ -102,20 +104,30 @@ class Blocks:
         max_depth_m: float,
     ) -> np.ndarray:
         """(nb,) bool: blocks that may hold a triangle one of the cameras (C (c, 3), R (c, 3, 3))
-        sees. Conservative: a block rejected here holds no visible triangle."""
-        rel = self.centre[None, :, :] - C[:, None, :]  # (c, nb, 3)
+        sees. Conservative: a block rejected here holds no visible triangle. Only the blocks
+        within reach of the chunk (by `tree`) are tested one by one, so the work per chunk is
+        bounded by its neighbourhood, not by the scene."""
+        half_diag = np.hypot(camera.width_px, camera.height_px) / (
+            2 * min(camera.fx_px, camera.fy_px)
+        )
+        # A block passes the depth test below only within this of some camera centre.
+        reach = max_depth_m / np.cos(np.arctan(half_diag)) + float(self.radius.max(initial=0.0))
+        mid = C.mean(axis=0)
+        spread = float(np.sqrt(((C - mid) ** 2).sum(axis=1)).max(initial=0.0))
+        near = np.sort(self.tree.query_ball_point(mid, spread + reach + 1e-3))
+        out = np.zeros(len(self.centre), dtype=bool)
+        if len(near) == 0:
+            return out
+        rel = self.centre[None, near, :] - C[:, None, :]  # (c, nb near, 3)
         dist = np.linalg.norm(rel, axis=2)
-        rho = self.radius[None, :]
+        rho = self.radius[None, near]
         # Angle between the block's normals and the rays to the camera can reach the limit?
-        cos_a = -np.einsum("cbi,bi->cb", rel, self.axis) / np.maximum(dist, 1e-9)
-        slack = self.spread_rad[None, :] + np.arcsin(np.clip(rho / np.maximum(dist, 1e-9), 0, 1))
+        cos_a = -np.einsum("cbi,bi->cb", rel, self.axis[near]) / np.maximum(dist, 1e-9)
+        slack = self.spread_rad[None, near] + np.arcsin(np.clip(rho / np.maximum(dist, 1e-9), 0, 1))
         ok = (dist <= rho) | (np.arccos(np.clip(cos_a, -1, 1)) <= max_angle_rad + slack)
         # The bounding sphere meets the view frustum (4 side planes, in front, within depth)?
         Xc = np.einsum("cbi,cij->cbj", rel, R)
         ok &= Xc[..., 2] > -rho
-        half_diag = np.hypot(camera.width_px, camera.height_px) / (
-            2 * min(camera.fx_px, camera.fy_px)
-        )
         ok &= (dist - rho) * np.cos(np.arctan(half_diag)) <= max_depth_m
         for ax, f, c0, size in (
             (0, camera.fx_px, camera.cx_px, camera.width_px),
@@ -127,7 +139,8 @@ class Blocks:
                 nrm = nrm / np.linalg.norm(nrm)
                 signed = nrm[0] * Xc[..., ax] + nrm[1] * Xc[..., 2]
                 ok &= signed >= -rho
-        return ok.any(axis=0)
+        out[near] = ok.any(axis=0)
+        return out
 
 
 @dataclass(frozen=True)
@@ -216,19 +229,39 @@ def _dense_tests(
     return np.flatnonzero(ok), (along, dist2, x, y, z)
 
 
-def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> tuple[Pairs, int]:
-    """The visible pairs of one camera chunk (C (c, 3), R (c, 3, 3); `cam` local to the chunk,
-    sorted by camera then triangle) and the number of rays cast."""
-    camera, blocks = scene.camera, scene.blocks
-    live = np.flatnonzero(blocks.candidates(C, R, camera, scene.max_angle_rad, scene.max_depth_m))
+def _tested_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The pairs of cameras (C (c, 3), R (c, 3, 3)) and the triangles of their live blocks that
+    pass the cheap tests: camera (local), triangle, and the float32 along-normal distance,
+    squared distance, camera x, y, z of each (camera-major, triangles ascending)."""
+    blocks = scene.blocks
+    live = np.flatnonzero(
+        blocks.candidates(C, R, scene.camera, scene.max_angle_rad, scene.max_depth_m)
+    )
     if len(live) == 0:
-        return _empty_pairs(), 0
+        i, f = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32)
+        return i, i, f, f, f, f, f
     sub = np.sort(blocks.order[_ranges(blocks.ptr, live)])
     m = len(sub)
-    flat, (along, dist2, x, y, z) = _dense_tests(scene, C, R, sub)
+    flat, dense = _dense_tests(scene, C, R, sub)
     ci = flat // m
-    ti = sub[flat - ci * m]
-    # Rays from the lifted triangle centres to the cameras (flat is sorted: camera-major).
+    return (ci, sub[flat - ci * m], *(a.ravel()[flat] for a in dense))
+
+
+def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -> tuple[Pairs, int]:
+    """The visible pairs of one camera chunk (C (c, 3), R (c, 3, 3); `cam` local to the chunk,
+    sorted by camera then triangle) and the number of rays cast. The cheap tests run on groups
+    of `group` cameras, each with its own block culling (fewer triangles per camera than one
+    culling for the whole chunk); the rays of the whole chunk go to Embree at once."""
+    camera = scene.camera
+    parts = []
+    for g in range(0, len(C), group):
+        ci, *rest = _tested_pairs(scene, C[g : g + group], R[g : g + group])
+        parts.append((ci + g, *rest))
+    ci, ti, along, dist2, x, y, zz = (np.concatenate(f) for f in zip(*parts, strict=True))
+    del parts
+    if len(ci) == 0:
+        return _empty_pairs(), 0
+    # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)
     norm = np.sqrt(np.einsum("ij,ij->i", d, d))
@@ -237,17 +270,16 @@ def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> tuple[Pairs, in
         np.take(scene.ray_start32, ti, axis=0), d.astype(np.float32), norm.astype(np.float32)
     )
     del d, norm
-    n_rays = len(flat)
-    flat, ci, ti = flat[clear], ci[clear], ti[clear]
-    zz = z.ravel()[flat]
-    cos = along.ravel()[flat] / np.sqrt(np.maximum(dist2.ravel()[flat], 1e-12))
+    n_rays = len(ci)
+    ci, ti, zz = ci[clear], ti[clear], zz[clear]
+    cos = along[clear] / np.sqrt(np.maximum(dist2[clear], 1e-12))
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
     pairs = Pairs(
         cam=ci.astype(np.int32),
         tri=ti.astype(np.int32),
         angle_rad=np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32),
-        u_px=(fx * x.ravel()[flat] / zz + cx).astype(np.float32),
-        v_px=(fy * y.ravel()[flat] / zz + cy).astype(np.float32),
+        u_px=(fx * x[clear] / zz + cx).astype(np.float32),
+        v_px=(fy * y[clear] / zz + cy).astype(np.float32),
         depth_m=zz.astype(np.float32),
     )
     return pairs, n_rays
