@@ -14,7 +14,10 @@ Scenes (LX3, s = 8 mm, r = 50, 3 m margin, default settings unless `--r` or
 
 Each scene runs in its own process (so that peak RSS is its own) and prints wall and CPU
 seconds (all threads) per stage and a fingerprint of the selected viewpoints (their triangles,
-positions and orientations), so that a speed change can show it plans the same. The ray casts
+positions and orientations), so that a speed change can show it plans the same. Where the
+visible pairs are estimated (the bound does not fit the memory, e.g. with PND_FLY_MEMORY_GB=4),
+"decision_s" / "decision_cpu_s" are the seconds from before the mesh is read to the memory fit
+decision (the candidates kept, coarsened or refused). The ray casts
 alone are the
 same number of rays as the plan cast (random candidate-triangle segments of the same scene),
 cast on the same threads; "plan / rays" is the ratio of the plan's wall time to that. Prints
@@ -40,8 +43,8 @@ import trimesh
 
 from pnd_fly import examples
 from pnd_fly.errors import PlanningError
+from pnd_fly.planner import budget, visibility
 from pnd_fly.planner import mesh as meshmod
-from pnd_fly.planner import visibility
 from pnd_fly.planner.camera import load_camera
 from pnd_fly.planner.pipeline import PlanParams, StageTimer, plan_viewpoints
 from pnd_fly.planner.raycast import RayCaster
@@ -120,16 +123,34 @@ def fingerprint(vps: list) -> str:
     return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:12]
 
 
+def _record_decision(out: dict, t_load: float, c_load: float) -> None:
+    """Record in `out` the wall and CPU seconds from before the mesh was read to the memory
+    fit decision (`budget.fit_candidates` returning or refusing): "decision_s", "decision_cpu_s"."""
+    fit = budget.fit_candidates
+
+    def timed(*args, **kwargs):  # type: ignore[no-untyped-def]
+        try:
+            return fit(*args, **kwargs)
+        finally:
+            out["decision_s"] = round(time.perf_counter() - t_load, 2)
+            out["decision_cpu_s"] = round(time.process_time() - c_load, 2)
+
+    budget.fit_candidates = timed  # type: ignore[assignment]
+
+
 def run_one(name: str, bigben: str | None, r: float, spacing: float) -> dict:
     cam = load_camera("lx3")
+    out: dict = {"scene": name}
+    _record_decision(out, time.perf_counter(), time.process_time())
     mesh, _ = meshmod.validate_mesh(scene_mesh(name, bigben))
     timer = StageTimer()
     t0, c0 = time.perf_counter(), time.process_time()
-    out: dict = {"scene": name, "faces": len(mesh.faces)}
+    out["faces"] = len(mesh.faces)
     try:
         vps, s = plan_viewpoints(mesh, cam, PlanParams(r=r, candidate_spacing=spacing), timer=timer)
     except PlanningError as exc:
         out.update(refused=str(exc), wall_s=round(time.perf_counter() - t0, 2))
+        out["cpu_s"] = round(time.process_time() - c0, 2)
         out["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
         return out
     out.update(
