@@ -38,10 +38,14 @@ def csr(keys: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
-    """Concatenated positions ptr[i]:ptr[i + 1] for every i in `ids` (positions in the order).
-    One cumulative sum over unit steps, with a jump at the head of every run."""
+    """Concatenated positions ptr[i]:ptr[i + 1] for every i in `ids` (positions in the order)."""
     ids = np.asarray(ids, dtype=np.int64)
-    starts, ends = ptr[ids], ptr[ids + 1]
+    return runs(ptr[ids], ptr[ids + 1])
+
+
+def runs(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Concatenated starts[i]:ends[i] (int64). One cumulative sum over unit steps, with a jump
+    at the head of every run."""
     keep = ends > starts
     starts, ends = starts[keep], ends[keep]
     if len(starts) == 0:

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, distinct_per_camera, ranges
+from pnd_fly.planner.clustering import Histograms, distinct_per_camera, ranges, runs
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
@@ -71,19 +71,6 @@ def _jacobian_rows(h: Histograms, pair_idx: np.ndarray, R: np.ndarray, camera: C
     return projection_jacobian_rows(Rk, Xc[:, 0] / z, Xc[:, 1] / z, z, camera.fx_px, camera.fy_px)
 
 
-def _runs(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Concatenated starts[i]:ends[i] (int64), as `clustering.ranges` for explicit ends."""
-    keep = ends > starts
-    starts, ends = starts[keep], ends[keep]
-    if len(starts) == 0:
-        return np.zeros(0, dtype=np.int64)
-    counts = ends - starts
-    step = np.ones(int(counts.sum()), dtype=np.int64)
-    step[0] = starts[0]
-    step[np.cumsum(counts[:-1])] = starts[1:] - ends[:-1] + 1
-    return np.cumsum(step, out=step)
-
-
 class _OpenPairs:
     """The pairs of the cameras whose overlap may still matter (`open_cam`), by triangle: each
     triangle's run of pair positions (of `h`, in triangle order) is compacted to the pairs of
@@ -103,13 +90,13 @@ class _OpenPairs:
         h, start = self.h, self.h.tri_ptr[tris]
         ptr = np.zeros(len(tris) + 1, dtype=np.int64)  # the runs read, in `idx` below
         np.cumsum(self.end[tris] - start, out=ptr[1:])
-        idx = self.pos[_runs(start, self.end[tris])]
+        idx = self.pos[runs(start, self.end[tris])]
         keep = open_cam[h.cam[idx]]
         idx = idx[keep]
         kept_before = np.zeros(len(keep) + 1, dtype=np.int64)
         np.cumsum(keep, out=kept_before[1:])
         self.end[tris] = start + kept_before[ptr[1:]] - kept_before[ptr[:-1]]
-        self.pos[_runs(start, self.end[tris])] = idx
+        self.pos[runs(start, self.end[tris])] = idx
         return idx.astype(np.int64)
 
 
