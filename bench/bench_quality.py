@@ -54,12 +54,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
-def _record(result: Any, seconds: float | None = None) -> dict[str, Any]:
-    rec = result.to_json()
-    rec["plan_seconds"] = seconds
-    return rec
-
-
 def _sfm(name: str, pos, R, camera, mesh, samples, work: Path, args) -> dict[str, Any]:
     t0 = time.perf_counter()
     res = run_sfm_check(
