@@ -182,11 +182,12 @@ def thinned(c: cand.Candidates, spacing_m: float, distance_m: float) -> cand.Can
 
 @dataclass(frozen=True)
 class Fit:
-    """The candidates that fit, their estimated visible pairs, and the spacing (fraction of d)
-    they were thinned at; `coarsened` is set when that is coarser than the one asked for."""
+    """The candidates that fit, their estimated visible pairs (None when nothing was estimated:
+    the bound fits), and the spacing (fraction of d) they were thinned at; `coarsened` is set
+    when that is coarser than the one asked for."""
 
     candidates: cand.Candidates
-    pairs_estimated: int
+    pairs_estimated: int | None
     spacing: float
     coarsened: bool
 

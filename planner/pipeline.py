@@ -306,9 +306,9 @@ def _check_pairs(
 ) -> budget.Fit:
     """Candidates whose visible pairs fit (`budget.fit_candidates`: thinned at a coarser
     spacing when those asked for would not fit, refused when none does), with the estimate
-    (-1 when the bound, every candidate sees every triangle, fits and nothing was estimated)."""
+    (None when the bound, every candidate sees every triangle, fits and nothing was estimated)."""
     if budget.fits(len(c) * len(vis_args[1]) * budget.BYTES_PER_PAIR, limit):
-        return budget.Fit(c, -1, params.candidate_spacing, False)
+        return budget.Fit(c, None, params.candidate_spacing, False)
     d = vis_args[3].distance_for_gsd(params.gsd_m)
     with timer.stage("estimate"):
         return budget.fit_candidates(
@@ -375,7 +375,7 @@ def _plan_hoppe(
         params.gsd_max_factor * params.gsd_m,
     )
     fit = _check_pairs(vis_args, c, params, limit, timer)
-    c, est_pairs = fit.candidates, (fit.pairs_estimated if fit.pairs_estimated >= 0 else None)
+    c, est_pairs = fit.candidates, fit.pairs_estimated
     c, n_fixed = _with_skeleton(c, mesh, sub, camera, params, timer)
     with timer.stage("visibility"):
         reduced = _stream_visibility(vis_args, c, params, limit, progress)
