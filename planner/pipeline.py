@@ -301,6 +301,7 @@ def _check_pairs(
     vis_args: VisArgs,
     c: cand.Candidates,
     params: PlanParams,
+    distance_m: float,
     limit: int | None,
     timer: StageTimer,
 ) -> budget.Fit:
@@ -309,13 +310,12 @@ def _check_pairs(
     (None when the bound, every candidate sees every triangle, fits and nothing was estimated)."""
     if budget.fits(len(c) * len(vis_args[1]) * budget.BYTES_PER_PAIR, limit):
         return budget.Fit(c, None, params.candidate_spacing, False)
-    d = vis_args[3].distance_for_gsd(params.gsd_m)
     with timer.stage("estimate"):
         return budget.fit_candidates(
             c,
             lambda k: _estimate_pairs(vis_args, k.positions, k.R_world_from_cam),
             params.candidate_spacing,
-            d,
+            distance_m,
             params.r,
             limit,
         )
@@ -374,7 +374,7 @@ def _plan_hoppe(
         np.radians(params.overlap_angle_deg),
         params.gsd_max_factor * params.gsd_m,
     )
-    fit = _check_pairs(vis_args, c, params, limit, timer)
+    fit = _check_pairs(vis_args, c, params, d, limit, timer)
     c, est_pairs = fit.candidates, fit.pairs_estimated
     c, n_fixed = _with_skeleton(c, mesh, sub, camera, params, timer)
     with timer.stage("visibility"):
