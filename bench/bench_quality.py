@@ -73,7 +73,8 @@ def _sfm(name: str, pos, R, camera, mesh, samples, work: Path, args) -> dict[str
     c = rec["completeness"]
     print(
         f"  {name}: {res.registered}/{res.images} registered, {res.models} models, "
-        f"completeness@0.25 {c.get('at_0.25_m_pct')} %, <5cm {res.points_within_5cm_pct:.1f} %, "
+        f"completeness@0.25 {c.get('at_0.25_m_pct')} %, <5cm {res.points_within_5cm_pct:.1f} % "
+        f"(building {res.building_points_within_5cm_pct:.1f} %), "
         f"{rec['sfm_seconds']} s",
         flush=True,
     )
@@ -165,7 +166,8 @@ def _row(label: str, r: dict[str, Any]) -> str:
         f"| {r.get('cameras_within_50cm', '-')} | {r['models']} "
         f"| {f(c.get('at_0.10_m_pct'))} | {f(c.get('at_0.25_m_pct'))} "
         f"| {part('wall')} | {part('roof')} | {part('underside')} "
-        f"| {f(r['points_within_5cm_pct'])} | {f(r['points_within_50cm_pct'])} "
+        f"| {f(r['points_within_5cm_pct'])} | {f(r.get('building_points_within_5cm_pct'))} "
+        f"| {f(r['points_within_50cm_pct'])} "
         f"| {'-' if err is None else f'{100 * err:.1f}'} | {r['points']} |"
     )
 
@@ -196,7 +198,8 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "margin, 2 m minimum "
         "height. Completeness: share of the observable building surface within 0.10 / 0.25 m "
         "of a reconstructed point (planner/evaluation/completeness.py); accuracy: points within "
-        "5 / 50 cm of the rendered scene; camera error after a similarity alignment.",
+        "5 / 50 cm of the rendered scene (building and ground), and of the points whose nearest "
+        "surface is the building (building points); camera error after a similarity alignment.",
         "",
     ]
     for f in sorted(work.glob("*.json")):
@@ -214,8 +217,8 @@ def write_markdown(work: Path, path: Path, args) -> None:
             "",
             "| network | images | registered | placed < 0.5 m | models | compl. @0.10 m % | compl. @0.25 m % "
             "| wall @0.25 % | roof @0.25 % | underside @0.25 % | points < 5 cm % "
-            "| points < 50 cm % | camera error cm | points |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| building points < 5 cm % | points < 50 cm % | camera error cm | points |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             _row("plan", p),
         ]
         orbits = sorted(

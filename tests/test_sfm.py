@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 from scenes import gabled_house
 
 from pnd_fly.planner.camera import Camera
@@ -69,15 +70,16 @@ def test_good_plan_reconstructs_better_than_sparse_plan(tmp_path: Path) -> None:
     }
 
 
-def _fake_model(centres: np.ndarray, names: list[str]):
-    """A stand-in for a pycolmap reconstruction with these camera centres and no points."""
+def _fake_model(centres: np.ndarray, names: list[str], points: np.ndarray | None = None):
+    """A stand-in for a pycolmap reconstruction with these camera centres and 3D points."""
     from types import SimpleNamespace
 
     images = {
         i: SimpleNamespace(name=n, has_pose=True, projection_center=lambda c=c: c)
         for i, (n, c) in enumerate(zip(names, centres, strict=True))
     }
-    return SimpleNamespace(num_reg_images=lambda: len(images), images=images, points3D={})
+    pts = {} if points is None else {i: SimpleNamespace(xyz=p) for i, p in enumerate(points)}
+    return SimpleNamespace(num_reg_images=lambda: len(images), images=images, points3D=pts)
 
 
 def test_a_model_that_registers_every_image_but_places_them_wrong_is_told_apart() -> None:
@@ -89,9 +91,39 @@ def test_a_model_that_registers_every_image_but_places_them_wrong_is_told_apart(
     rng = np.random.default_rng(3)
     pos = rng.uniform(-20.0, 20.0, size=(12, 3))
     names = [f"view_{i:04d}.png" for i in range(len(pos))]
-    right = _score({0: _fake_model(0.3 * pos + 5.0, names)}, names, pos, mesh, samples)
+    right = _score(
+        {0: _fake_model(0.3 * pos + 5.0, names)}, names, pos, mesh, len(mesh.faces), samples
+    )
     assert right["registered"] == 12 and right["cameras_within_50cm"] == 12
     folded = pos * np.array([1.0, 1.0, -1.0])  # a mirror: no similarity maps it back
-    wrong = _score({0: _fake_model(folded, names)}, names, pos, mesh, samples)
+    wrong = _score({0: _fake_model(folded, names)}, names, pos, mesh, len(mesh.faces), samples)
     assert wrong["registered"] == 12 and wrong["cameras_within_50cm"] < 6
     assert wrong["camera_error_mean_m"] > 1.0
+
+
+def test_building_accuracy_counts_the_points_nearest_the_building_not_the_ground() -> None:
+    from pnd_fly.planner.evaluation.completeness import surface_samples
+    from pnd_fly.planner.evaluation.render import with_ground_plane
+    from pnd_fly.planner.evaluation.sfm import _score
+
+    mesh = gabled_house()
+    scene = with_ground_plane(mesh, half_extent_m=30.0)
+    samples = surface_samples(mesh, 3.0, 2.0)
+    rng = np.random.default_rng(4)
+    pos = rng.uniform(-20.0, 20.0, size=(6, 3))
+    names = [f"view_{i:04d}.png" for i in range(len(pos))]
+    on_building, _ = trimesh.sample.sample_surface(mesh, 300, seed=5)
+    z0 = float(mesh.bounds[0, 2])
+    # ground points 10 cm above a ground 10-20 m from the building: all farther than 5 cm
+    ground = np.column_stack(
+        [
+            rng.uniform(15.0, 25.0, 200) + mesh.bounds[1, 0],
+            rng.uniform(-5, 5, 200),
+            np.full(200, z0 + 0.1),
+        ]
+    )
+    points = np.concatenate([on_building, ground])
+    res = _score({0: _fake_model(pos, names, points)}, names, pos, scene, len(mesh.faces), samples)
+    assert res["building_points"] == 300
+    assert res["building_points_within_5cm_pct"] == pytest.approx(100.0)
+    assert res["points_within_5cm_pct"] == pytest.approx(60.0)

@@ -85,6 +85,11 @@ class SfmResult:
     # register every image and still be wrong (a fold, a planar ambiguity); this says how many
     # of them it placed right
     cameras_within_50cm: int = 0
+    # the points whose nearest rendered surface is the building (not the ground plane), and the
+    # share of them within 5 cm: the accuracy of the object surveyed; the ground's points (often
+    # half of all, at grazing angles far from the building) weigh on points_within_5cm_pct
+    building_points: int = 0
+    building_points_within_5cm_pct: float = 0.0
     completeness: dict[str, Any] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
 
@@ -108,6 +113,8 @@ class SfmResult:
             "camera_error_mean_m": _round(self.camera_error_mean_m, 4),
             "camera_error_max_m": _round(self.camera_error_max_m, 4),
             "cameras_within_50cm": self.cameras_within_50cm,
+            "building_points": self.building_points,
+            "building_points_within_5cm_pct": round(self.building_points_within_5cm_pct, 2),
             "models": self.models,
             "downscale": self.downscale,
             "texture_cell_m": round(self.texture_cell_m, 4),
@@ -285,7 +292,7 @@ def run_sfm_check(
     report("analysis", 0, 1)
     if samples is None:
         samples = surface_samples(mesh, margin_m, min_height_m)
-    result = _score(models, names, pos, scene, samples)
+    result = _score(models, names, pos, scene, len(mesh.faces), samples)
     seconds["analysis"] = time.perf_counter() - t0
     report("analysis", 1, 1)
     if not keep_files:
@@ -403,10 +410,12 @@ def _score(
     names: list[str],
     pos: np.ndarray,
     scene: trimesh.Trimesh,
+    building_faces: int,
     samples: SurfaceSamples,
 ) -> dict[str, Any]:
     """Align the largest model to the planned centres and measure it (accuracy against the
-    rendered `scene`, completeness of the building's observable `samples`)."""
+    rendered `scene`, whose first `building_faces` faces are the building, completeness of the
+    building's observable `samples`)."""
     empty: dict[str, Any] = {
         "completeness": completeness(samples, np.zeros((0, 3))),
         "registered": 0,
@@ -416,6 +425,8 @@ def _score(
         "camera_error_mean_m": math.nan,
         "camera_error_max_m": math.nan,
         "cameras_within_50cm": 0,
+        "building_points": 0,
+        "building_points_within_5cm_pct": 0.0,
     }
     if not models:
         return empty
@@ -440,7 +451,13 @@ def _score(
     if len(xyz):
         aligned = s * xyz @ R.T + t
         out["completeness"] = completeness(samples, aligned)
-        _, dist, _ = trimesh.proximity.closest_point(scene, aligned)
+        _, dist, face = trimesh.proximity.closest_point(scene, aligned)
         out["points_within_5cm_pct"] = 100.0 * float(np.mean(dist <= 0.05))
         out["points_within_50cm_pct"] = 100.0 * float(np.mean(dist <= 0.5))
+        on_building = face < building_faces
+        out["building_points"] = int(np.count_nonzero(on_building))
+        if on_building.any():
+            out["building_points_within_5cm_pct"] = 100.0 * float(
+                np.mean(dist[on_building] <= 0.05)
+            )
     return out

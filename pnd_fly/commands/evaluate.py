@@ -189,6 +189,10 @@ def _print_table(results: list[dict[str, Any]]) -> None:
                 lambda r: _fmt((r["sfm"] or {}).get("points_within_5cm_pct")),
             ),
             (
+                "SfM building points < 5 cm (%)",
+                lambda r: _fmt((r["sfm"] or {}).get("building_points_within_5cm_pct")),
+            ),
+            (
                 "SfM points < 50 cm (%)",
                 lambda r: _fmt((r["sfm"] or {}).get("points_within_50cm_pct")),
             ),
