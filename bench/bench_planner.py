@@ -166,6 +166,7 @@ def run_one(name: str, bigben: str | None, r: float, spacing: float) -> dict:
         "candidates_kept",
         "visibility_pairs",
         "visibility_pairs_estimated",
+        "segments_tested",
         "rays_cast",
         "selected",
         "reconstructed_pct",
@@ -174,7 +175,7 @@ def run_one(name: str, bigben: str | None, r: float, spacing: float) -> dict:
     ):
         out[key] = s.get(key)
     if name != "campus20":
-        wall, cpu = rays_alone(mesh, int(s["rays_cast"]), r)
+        wall, cpu = rays_alone(mesh, int(s["segments_tested"]), r)
         out.update(rays_alone_s=round(wall, 2), rays_alone_cpu_s=round(cpu, 2))
         out["plan_over_rays"] = round(out["wall_s"] / max(wall, 1e-9), 2)
         out["plan_over_rays_cpu"] = round(out["cpu_s"] / max(cpu, 1e-9), 2)

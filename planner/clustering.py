@@ -263,7 +263,8 @@ class ReducedPairs:
     cam_count: np.ndarray  # (n_cams,) pairs per camera
     n_bins: int
     grid: tuple[int, int]
-    n_rays: int  # rays cast (visibility's `Pairs.n_tested`, summed)
+    n_rays: int  # segments tested (visibility's `Pairs.n_tested`, summed)
+    n_cast: int = 0  # of them, rays cast (`Pairs.n_cast`, summed)
 
     def __len__(self) -> int:
         return int(self.cam_count.sum())
@@ -291,7 +292,7 @@ def reduce_chunks(
     slot_count = np.zeros(n_tris * (n_bins + 1), dtype=np.int64)
     cam_count = np.zeros(n_cams, dtype=np.int64)
     parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    n_pairs = n_rays = 0
+    n_pairs = n_rays = n_cast = 0
     for start, p in chunks:
         b = bin_index(p.angle_rad, bin_width_rad, max_angle_rad)
         b[p.angle_rad > max_angle_rad + 1e-6] = n_bins
@@ -311,6 +312,7 @@ def reduce_chunks(
         parts.append((start, cams, np.asarray(p.tri, dtype=np.int32), b, cell))
         n_pairs += len(p)
         n_rays += p.n_tested
+        n_cast += p.n_cast
         if max_pairs is not None and n_pairs > max_pairs:
             raise PlanningError(
                 f"more than {max_pairs:,} camera-triangle pairs after {start + len(cams)} of "
@@ -319,4 +321,4 @@ def reduce_chunks(
             )
         if on_chunk:
             on_chunk(start, len(p))
-    return ReducedPairs(parts, slot_count, cam_count, n_bins, (gx, gy), n_rays)
+    return ReducedPairs(parts, slot_count, cam_count, n_bins, (gx, gy), n_rays, n_cast)

@@ -115,6 +115,7 @@ _SUMMED = (
     "moved",
     "visibility_pairs",
     "visibility_pairs_estimated",
+    "segments_tested",
     "rays_cast",
     "reconstructable_triangles",
     "selected",

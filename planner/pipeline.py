@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from pnd_fly.errors import InputError, PlanningError
-from pnd_fly.planner import budget, clustering, jobs, selection, visibility
+from pnd_fly.planner import budget, clustering, cones, jobs, selection, visibility
 from pnd_fly.planner import candidates as cand
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera
@@ -149,13 +149,14 @@ def plan_size_check(params: PlanParams) -> Callable[[np.ndarray], None]:
     )
 
 
-VisArgs = tuple[RayCaster, np.ndarray, np.ndarray, Camera, float, float]
+# caster, triangle centres, normals, camera, max angle (rad), max GSD (m), free cones
+VisArgs = tuple[RayCaster, np.ndarray, np.ndarray, Camera, float, float, np.ndarray | None]
 
 
 def _estimate_pairs(vis_args: VisArgs, positions: np.ndarray, R: np.ndarray) -> int:
     """Visible pairs of all candidates, from the exact visibility of an even sample of them."""
     idx = budget.sample_cameras(len(positions))
-    caster, centres, normals, camera, max_angle, max_gsd = vis_args
+    caster, centres, normals, camera, max_angle, max_gsd, free = vis_args
     n = sum(
         len(p)
         for _, p in visibility.iter_visible_pairs(
@@ -168,6 +169,7 @@ def _estimate_pairs(vis_args: VisArgs, positions: np.ndarray, R: np.ndarray) -> 
             max_angle,
             max_gsd,
             chunk=16,
+            free=free,
         )
     )
     return int(n * len(positions) / max(len(idx), 1))
@@ -181,7 +183,7 @@ def _stream_visibility(
     progress: Progress | None,
 ) -> clustering.ReducedPairs:
     """Visibility of all candidates, streamed chunk by chunk into the compact histogram form."""
-    caster, centres, normals, camera, max_angle, max_gsd = vis_args
+    caster, centres, normals, camera, max_angle, max_gsd, free = vis_args
     total = len(c)
 
     def vis_progress(start: int, n_pairs: int) -> None:
@@ -198,6 +200,7 @@ def _stream_visibility(
         max_angle,
         max_gsd,
         chunk=128,
+        free=free,
     )
     return clustering.reduce_chunks(
         chunks,
@@ -341,7 +344,7 @@ def _plan_hoppe(
     l_max = params.r * params.gsd_m
     d = camera.distance_for_gsd(params.gsd_m)
     with timer.stage("subdivide"):
-        sub, _ = meshmod.subdivide(mesh, l_max)
+        sub, source = meshmod.subdivide(mesh, l_max)
     n_tris = len(sub.faces)
     _check_smoothing(sub.triangles_center, params, limit, timer)
     caster = RayCaster(mesh)
@@ -366,21 +369,26 @@ def _plan_hoppe(
             f"inside the {params.margin_m:g} m margin, occluded or below {params.min_height_m:g} m "
             "(lower --margin or raise --gsd)"
         )
-    vis_args = (
-        caster,
-        sub.triangles_center,
-        sub.face_normals,
-        camera,
-        np.radians(params.overlap_angle_deg),
-        params.gsd_max_factor * params.gsd_m,
-    )
+    max_angle, max_gsd = np.radians(params.overlap_angle_deg), params.gsd_max_factor * params.gsd_m
+    with timer.stage("cones"):
+        free = cones.free_cones(
+            sub.triangles_center,
+            sub.face_normals,
+            source,
+            mesh.vertices,
+            mesh.faces,
+            max_angle,
+            visibility.max_reach_m(camera, max_gsd),
+            visibility.RAY_EPS_M,
+        )
+    vis_args = (caster, sub.triangles_center, sub.face_normals, camera, max_angle, max_gsd, free)
     fit = _check_pairs(vis_args, c, params, d, limit, timer)
     c, est_pairs = fit.candidates, fit.pairs_estimated
     c, n_fixed = _with_skeleton(c, mesh, sub, camera, params, timer)
     with timer.stage("visibility"):
         reduced = _stream_visibility(vis_args, c, params, limit, progress)
     with timer.stage("clustering"):
-        n_pairs, n_rays = len(reduced), reduced.n_rays
+        n_pairs, n_rays, n_cast = len(reduced), reduced.n_rays, reduced.n_cast
         h = clustering.Histograms.from_reduced(reduced, sub.triangles_center, c.positions)
         del reduced
     with timer.stage("selection"):
@@ -402,7 +410,10 @@ def _plan_hoppe(
         "visibility_pairs_estimated": est_pairs,
         "candidate_spacing_used": fit.spacing,  # coarser than asked when the pairs would not fit
         "coarsened_to_fit": fit.coarsened,
-        "rays_cast": n_rays + c.n_total,
+        # segments tested for occlusion (candidates' placement rays included) and rays cast
+        # for them (none where the triangle's viewing cone is free)
+        "segments_tested": n_rays + c.n_total,
+        "rays_cast": n_cast + c.n_total,
     }
     summary = {"method": "hoppe2012", **counts, **_selection_summary(sel, n_tris)}
     summary["stage_seconds"] = timer.seconds

@@ -49,7 +49,8 @@ class Pairs:
     u_px: np.ndarray  # (p,) image column of the triangle centre
     v_px: np.ndarray  # (p,) image row
     depth_m: np.ndarray  # (p,) depth along the optical axis
-    n_tested: int = 0  # pairs passing the cheap tests, i.e. rays cast
+    n_tested: int = 0  # pairs passing the cheap tests (each needs a clear segment)
+    n_cast: int = 0  # of them, rays cast (the others' triangles have free cones)
 
     def __len__(self) -> int:
         return len(self.cam)
@@ -161,6 +162,7 @@ class _Scene:
     cc32: np.ndarray  # (n,) float32 centre . centre
     ray_start: np.ndarray  # (n, 3) ray origins: centres lifted RAY_EPS_M along the normals
     ray_start32: np.ndarray  # (n, 3) the same in the caster's float32 scene coordinates
+    free: np.ndarray | None  # (n,) bool: no face meets the triangle's viewing cone (no ray)
 
     @classmethod
     def build(
@@ -172,6 +174,7 @@ class _Scene:
         max_angle_rad: float,
         max_depth_m: float,
         block_m: float,
+        free: np.ndarray | None = None,
     ) -> _Scene:
         start = centres + RAY_EPS_M * normals
         return cls(
@@ -188,6 +191,7 @@ class _Scene:
             cc32=np.einsum("ij,ij->i", centres, centres).astype(np.float32),
             ray_start=start,
             ray_start32=caster.to_scene32(start),
+            free=None if free is None else np.asarray(free, dtype=bool),
         )
 
 
@@ -261,28 +265,44 @@ def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -
     del parts
     if len(ci) == 0:
         return _empty_pairs(), 0
-    # Rays from the lifted triangle centres to the cameras (camera-major).
-    d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
-    d -= np.take(scene.ray_start, ti, axis=0)
-    norm = np.sqrt(np.einsum("ij,ij->i", d, d))
-    d /= np.where(norm > 0, norm, 1.0)[:, None]
-    clear = scene.caster.segments_clear32(
-        np.take(scene.ray_start32, ti, axis=0), d.astype(np.float32), norm.astype(np.float32)
-    )
-    del d, norm
+    clear, n_cast = _clear(scene, C, ci, ti)
     n_rays = len(ci)
-    ci, ti, zz = ci[clear], ti[clear], zz[clear]
-    cos = along[clear] / np.sqrt(np.maximum(dist2[clear], 1e-12))
+    if not clear.all():
+        ci, ti, zz = ci[clear], ti[clear], zz[clear]
+        along, dist2, x, y = along[clear], dist2[clear], x[clear], y[clear]
+    cos = along / np.sqrt(np.maximum(dist2, 1e-12))
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
     pairs = Pairs(
         cam=ci.astype(np.int32),
         tri=ti.astype(np.int32),
         angle_rad=np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32),
-        u_px=(fx * x[clear] / zz + cx).astype(np.float32),
-        v_px=(fy * y[clear] / zz + cy).astype(np.float32),
+        u_px=(fx * x / zz + cx).astype(np.float32),
+        v_px=(fy * y / zz + cy).astype(np.float32),
         depth_m=zz.astype(np.float32),
+        n_cast=n_cast,
     )
     return pairs, n_rays
+
+
+def _clear(scene: _Scene, C: np.ndarray, ci: np.ndarray, ti: np.ndarray) -> tuple[np.ndarray, int]:
+    """(p,) bool: the segment from the lifted centre of triangle ti to camera C[ci] is clear,
+    and the number of rays cast for it: none for the triangles with free cones."""
+    clear = np.ones(len(ci), dtype=bool)
+    cast = None if scene.free is None else np.flatnonzero(~scene.free[ti])
+    if cast is not None:
+        ci, ti = ci[cast], ti[cast]
+    # Rays from the lifted triangle centres to the cameras (camera-major).
+    d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
+    d -= np.take(scene.ray_start, ti, axis=0)
+    norm = np.sqrt(np.einsum("ij,ij->i", d, d))
+    d /= np.where(norm > 0, norm, 1.0)[:, None]
+    seg_clear = scene.caster.segments_clear32(
+        np.take(scene.ray_start32, ti, axis=0), d.astype(np.float32), norm.astype(np.float32)
+    )
+    if cast is None:
+        return seg_clear, len(ci)
+    clear[cast] = seg_clear
+    return clear, len(cast)
 
 
 def _ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
@@ -295,6 +315,13 @@ def _ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
 def _empty_pairs() -> Pairs:
     i, f = np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.float32)
     return Pairs(i, i, f, f, f, f)
+
+
+def max_reach_m(camera: Camera, max_gsd_m: float) -> float:
+    """The longest segment from a surface point to a camera that sees it at up to `max_gsd_m`
+    (depth fx * max_gsd_m at the image corner), m."""
+    half_diag = np.hypot(camera.width_px, camera.height_px) / (2 * min(camera.fx_px, camera.fy_px))
+    return float(max_gsd_m * camera.fx_px * np.hypot(1.0, half_diag))
 
 
 def default_workers() -> int:
@@ -317,18 +344,21 @@ def iter_visible_pairs(
     chunk: int = 128,
     block_m: float = 3.0,
     workers: int | None = None,
+    free: np.ndarray | None = None,
 ) -> Iterator[tuple[int, Pairs]]:
     """The pairs of `visible_pairs`, camera chunk by camera chunk, in camera order: yields
     (first camera of the chunk, its pairs with `cam` counted from that camera) and the number of
     rays cast in `Pairs.n_tested`. Chunks run on `workers` threads (default: all CPUs), at most
     two chunks per thread ahead of the consumer, so memory stays bounded by what the consumer
-    keeps."""
+    keeps. `free` (n,) bool: triangles whose viewing cones no face meets (`cones.free_cones`
+    at `max_angle_rad` and `max_reach_m`): their segments are clear without a ray cast, the
+    same answer (`Pairs.n_cast` counts the rays cast)."""
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
     Rs = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
     centres = np.asarray(centres, dtype=float)
     normals = np.asarray(normals, dtype=float)
     scene = _Scene.build(
-        caster, centres, normals, camera, max_angle_rad, max_gsd_m * camera.fx_px, block_m
+        caster, centres, normals, camera, max_angle_rad, max_gsd_m * camera.fx_px, block_m, free
     )
     starts = list(range(0, len(positions), chunk))
 
@@ -369,6 +399,7 @@ def visible_pairs(
     block_m: float = 3.0,
     max_pairs: int | None = None,
     workers: int | None = None,
+    free: np.ndarray | None = None,
 ) -> Pairs:
     """All (camera, triangle) pairs where camera k sees centre t: it projects inside the
     image, lies in front of the camera, the angle between the triangle normal and the ray to the
@@ -388,7 +419,7 @@ def visible_pairs(
     """
     n_cams = len(np.asarray(positions).reshape(-1, 3))
     parts: list[Pairs] = []
-    n_rays = n_pairs = 0
+    n_rays = n_pairs = n_cast = 0
     for start, p in iter_visible_pairs(
         caster,
         centres,
@@ -401,8 +432,10 @@ def visible_pairs(
         chunk,
         block_m,
         workers,
+        free,
     ):
         n_rays += p.n_tested
+        n_cast += p.n_cast
         n_pairs += len(p)
         if max_pairs is not None and n_pairs > max_pairs:
             raise PlanningError(
@@ -427,4 +460,5 @@ def visible_pairs(
         v_px=cat("v_px"),
         depth_m=cat("depth_m"),
         n_tested=n_rays,
+        n_cast=n_cast,
     )

@@ -96,7 +96,7 @@ def test_estimates_match_the_counts(scene) -> None:
         exact, rel=0.2
     )
     caster, centres, normals, positions, R, cam = args
-    vis_args = (caster, centres, normals, cam, np.radians(60), 0.012)
+    vis_args = (caster, centres, normals, cam, np.radians(60), 0.012, None)
     estimate = _estimate_pairs(vis_args, positions, R)  # from 192 of the candidates
     exact = len(visibility.visible_pairs(*args, np.radians(60), 0.012))
     assert estimate == pytest.approx(exact, rel=0.15)
