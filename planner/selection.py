@@ -84,46 +84,54 @@ class _OpenPairs:
         self.pos = np.arange(len(h), dtype=np.int32 if len(h) < 2**31 else np.int64)
         self.end = h.tri_ptr[1:].copy()  # (n_tris,)
 
-    def shared(self, tris: np.ndarray, open_cam: np.ndarray) -> np.ndarray:
+    def shared(
+        self, tris: np.ndarray, open_cam: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions (in triangle order, as `ranges(h.tri_ptr, tris)` filtered) of the pairs of
-        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool)."""
-        h, start = self.h, self.h.tri_ptr[tris]
+        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool), with
+        their cameras and triangles (read here once, not gathered again by the caller)."""
+        h, start, end = self.h, self.h.tri_ptr[tris], self.end[tris]
         ptr = np.zeros(len(tris) + 1, dtype=np.int64)  # the runs read, in `idx` below
-        np.cumsum(self.end[tris] - start, out=ptr[1:])
-        idx = self.pos[runs(start, self.end[tris])]
-        keep = open_cam[h.cam[idx]]
-        idx = idx[keep]
+        np.cumsum(end - start, out=ptr[1:])
+        idx = self.pos[runs(start, end)]
+        cam = h.cam[idx]
+        keep = open_cam[cam]
         kept_before = np.zeros(len(keep) + 1, dtype=np.int64)
         np.cumsum(keep, out=kept_before[1:])
-        self.end[tris] = start + kept_before[ptr[1:]] - kept_before[ptr[:-1]]
-        self.pos[runs(start, self.end[tris])] = idx
-        return idx.astype(np.int64)
+        n_kept = kept_before[ptr[1:]] - kept_before[ptr[:-1]]
+        idx, cam = idx[keep], cam[keep]
+        self.end[tris] = start + n_kept
+        self.pos[runs(start, start + n_kept)] = idx
+        return idx.astype(np.int64), cam, np.repeat(tris, n_kept)
 
 
 def _overlap_with_new(
     h: Histograms,
     shared: np.ndarray,
+    shared_cam: np.ndarray,
+    shared_tri: np.ndarray,
     cell_in_new: np.ndarray,
     cells_seen: np.ndarray,
     c: int,
     min_shared: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Overlap of the cameras of the pairs `shared` with the new camera c (module docstring):
+    """Overlap of the cameras of the pairs `shared` (positions, with their cameras and
+    triangles) with the new camera c (module docstring):
     (m,) the cameras sharing at least `min_shared` (and one) triangle centres with c, and (m,)
     their overlap; every other camera's is 0. `cell_in_new` (n_tris,): the cell of each
     triangle centre in c's image; `cells_seen` (n_cams,): cells each camera's centres occupy.
     The distinct-cell table is (m x cells), not (cameras x cells)."""
-    sc = h.cam[shared]
-    counts = np.bincount(sc, minlength=h.n_cams)
+    counts = np.bincount(shared_cam, minlength=h.n_cams)
     cams = np.flatnonzero(counts >= max(min_shared, 1))
-    keep = counts[sc] >= max(min_shared, 1)
-    sc, shared = sc[keep], shared[keep]
-    local = np.zeros(h.n_cams, dtype=np.int64)
+    local = np.full(h.n_cams, -1, dtype=np.int64)
     local[cams] = np.arange(len(cams))
-    lc = local[sc]
+    lc = local[shared_cam]
+    keep = lc >= 0
+    if not keep.all():
+        lc, shared, shared_tri = lc[keep], shared[keep], shared_tri[keep]
     n_cells = h.grid[0] * h.grid[1]
     in_other = distinct_per_camera(lc, h.cell[shared], len(cams), n_cells) / cells_seen[cams]
-    in_new = distinct_per_camera(lc, cell_in_new[h.tri[shared]], len(cams), n_cells)
+    in_new = distinct_per_camera(lc, cell_in_new[shared_tri], len(cams), n_cells)
     return cams, np.minimum(in_other, in_new / cells_seen[c])
 
 
@@ -195,9 +203,9 @@ def select_views(
     n_cams, n_tris = h.n_cams, h.n_tris
     cam, tri, cell = h.cam, h.tri, h.cell
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
-    seen_by = np.bincount(tri[h.in_hist], minlength=n_tris)
+    seen_by = h.bin_counts().sum(axis=1)  # cameras in T_H, from the slot counts
     in_hist_ok = seen_by >= 2
-    reconstructable = np.bincount(tri, minlength=n_tris) >= 1 if count_all else in_hist_ok
+    reconstructable = np.diff(h.tri_ptr) >= 1 if count_all else in_hist_ok
     n_wide = np.zeros(n_tris, dtype=np.int64)
     history: list[int] = []
     n_counted = max(int(reconstructable.sum()), 1)
@@ -288,7 +296,7 @@ def select_views(
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
         shared = open_pairs.shared(t_all, open_cam)  # positions in triangle order
-        cams, ov = _overlap_with_new(h, shared, cell_in_new, cells_seen, c, min_shared)
+        cams, ov = _overlap_with_new(h, *shared, cell_in_new, cells_seen, c, min_shared)
         best_overlap[cams] = np.maximum(best_overlap[cams], ov)
         near = (axis @ axis[c])[cams] >= match_cos
         best_match[cams] = np.maximum(best_match[cams], np.where(near, ov, 0.0))

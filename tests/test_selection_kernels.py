@@ -37,9 +37,11 @@ def test_open_pairs_equal_the_filtered_triangle_runs() -> None:
     for _ in range(40):
         open_cam &= rng.random(h.n_cams) > 0.08  # cameras only close
         tris = rng.choice(h.n_tris, rng.integers(0, 80), replace=False)
-        got = index.shared(tris, open_cam)
+        got, got_cam, got_tri = index.shared(tris, open_cam)
         plain = clustering.ranges(h.tri_ptr, tris)
         np.testing.assert_array_equal(got, plain[open_cam[h.cam[plain]]])
+        np.testing.assert_array_equal(got_cam, h.cam[got])
+        np.testing.assert_array_equal(got_tri, h.tri[got])
     assert not open_cam.all()
 
 
@@ -68,7 +70,7 @@ def test_overlap_with_new_equals_the_full_table() -> None:
         shared = plain[open_cam[h.cam[plain]]]
         for min_shared in (0, 1, 20, 60):
             cams, ov = selection._overlap_with_new(
-                h, shared, cell_in_new, cells_seen, c, min_shared
+                h, shared, h.cam[shared], h.tri[shared], cell_in_new, cells_seen, c, min_shared
             )
             full = np.zeros(h.n_cams)
             full[cams] = ov
