@@ -96,9 +96,10 @@ class _OpenPairs:
         idx = self.pos[runs(start, end)]
         cam = h.cam[idx]
         keep = open_cam[cam]
-        kept_before = np.zeros(len(keep) + 1, dtype=np.int64)
-        np.cumsum(keep, out=kept_before[1:])
-        n_kept = kept_before[ptr[1:]] - kept_before[ptr[:-1]]
+        n_kept = np.zeros(len(tris), dtype=np.int64)  # kept per run, summed run by run
+        nonempty = np.flatnonzero(ptr[1:] > ptr[:-1])
+        if len(nonempty):
+            n_kept[nonempty] = np.add.reduceat(keep, ptr[nonempty], dtype=np.int64)
         idx, cam = idx[keep], cam[keep]
         self.end[tris] = start + n_kept
         self.pos[runs(start, start + n_kept)] = idx
