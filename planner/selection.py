@@ -85,11 +85,12 @@ class _OpenPairs:
         self.end = h.tri_ptr[1:].copy()  # (n_tris,)
 
     def shared(
-        self, tris: np.ndarray, open_cam: np.ndarray
+        self, tris: np.ndarray, open_cam: np.ndarray, values: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions (in triangle order, as `ranges(h.tri_ptr, tris)` filtered) of the pairs of
-        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool), with
-        their cameras and triangles (read here once, not gathered again by the caller)."""
+        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool), their
+        cameras (read here once, not gathered again by the caller), and `values` (one per
+        triangle of `tris`) repeated over each triangle's pairs."""
         h, start, end = self.h, self.h.tri_ptr[tris], self.end[tris]
         ptr = np.zeros(len(tris) + 1, dtype=np.int64)  # the runs read, in `idx` below
         np.cumsum(end - start, out=ptr[1:])
@@ -103,36 +104,33 @@ class _OpenPairs:
         idx, cam = idx[keep], cam[keep]
         self.end[tris] = start + n_kept
         self.pos[runs(start, start + n_kept)] = idx
-        return idx.astype(np.int64), cam, np.repeat(tris, n_kept)
+        return idx, cam, np.repeat(values, n_kept)
 
 
 def _overlap_with_new(
     h: Histograms,
     shared: np.ndarray,
     shared_cam: np.ndarray,
-    shared_tri: np.ndarray,
-    cell_in_new: np.ndarray,
+    shared_cell_new: np.ndarray,
     cells_seen: np.ndarray,
     c: int,
     min_shared: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Overlap of the cameras of the pairs `shared` (positions, with their cameras and
-    triangles) with the new camera c (module docstring):
+    """Overlap of the cameras of the pairs `shared` (positions, with their cameras and the
+    cells of their triangle centres in c's image) with the new camera c (module docstring):
     (m,) the cameras sharing at least `min_shared` (and one) triangle centres with c, and (m,)
-    their overlap; every other camera's is 0. `cell_in_new` (n_tris,): the cell of each
-    triangle centre in c's image; `cells_seen` (n_cams,): cells each camera's centres occupy.
-    The distinct-cell table is (m x cells), not (cameras x cells)."""
+    their overlap; every other camera's is 0. `cells_seen` (n_cams,): cells each camera's
+    centres occupy. The distinct-cell table is (m x cells), not (cameras x cells): the pairs
+    of the other cameras go to one spare row, unread (no filtering pass)."""
     counts = np.bincount(shared_cam, minlength=h.n_cams)
     cams = np.flatnonzero(counts >= max(min_shared, 1))
-    local = np.full(h.n_cams, -1, dtype=np.int64)
-    local[cams] = np.arange(len(cams))
+    m = len(cams)
+    local = np.full(h.n_cams, m, dtype=np.int64)  # row m: the spare row
+    local[cams] = np.arange(m)
     lc = local[shared_cam]
-    keep = lc >= 0
-    if not keep.all():
-        lc, shared, shared_tri = lc[keep], shared[keep], shared_tri[keep]
     n_cells = h.grid[0] * h.grid[1]
-    in_other = distinct_per_camera(lc, h.cell[shared], len(cams), n_cells) / cells_seen[cams]
-    in_new = distinct_per_camera(lc, cell_in_new[shared_tri], len(cams), n_cells)
+    in_other = distinct_per_camera(lc, h.cell[shared], m + 1, n_cells)[:m] / cells_seen[cams]
+    in_new = distinct_per_camera(lc, shared_cell_new, m + 1, n_cells)[:m]
     return cams, np.minimum(in_other, in_new / cells_seen[c])
 
 
@@ -225,7 +223,6 @@ def select_views(
     axis = R[:, :, 2]
     match_cos = -2.0 if match_angle_deg is None else float(np.cos(np.radians(match_angle_deg)))
     gx, gy = h.grid
-    cell_in_new = np.full(n_tris, -1, dtype=np.int64)
 
     def deactivate(idx: np.ndarray) -> None:
         idx = idx[active[idx]]
@@ -293,15 +290,13 @@ def select_views(
         n_done += int(np.count_nonzero(reconstructable[newly]))
         # Overlap of every other candidate with c, over the triangle centres both see.
         t_all = tri[own_all]
-        cell_in_new[t_all] = cell[own_all]
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
-        shared = open_pairs.shared(t_all, open_cam)  # positions in triangle order
-        cams, ov = _overlap_with_new(h, *shared, cell_in_new, cells_seen, c, min_shared)
+        shared = open_pairs.shared(t_all, open_cam, cell[own_all])  # in triangle order
+        cams, ov = _overlap_with_new(h, *shared, cells_seen, c, min_shared)
         best_overlap[cams] = np.maximum(best_overlap[cams], ov)
         near = (axis @ axis[c])[cams] >= match_cos
         best_match[cams] = np.maximum(best_match[cams], np.where(near, ov, 0.0))
-        cell_in_new[t_all] = -1
         if count_all:  # condition 3: seen by two selected cameras (no histogram to judge by)
             n_wide[t_all] += 1
             w = t_all[~in_hist_ok[t_all] & (done[t_all] == 0) & (n_wide[t_all] >= 2)]

@@ -37,11 +37,11 @@ def test_open_pairs_equal_the_filtered_triangle_runs() -> None:
     for _ in range(40):
         open_cam &= rng.random(h.n_cams) > 0.08  # cameras only close
         tris = rng.choice(h.n_tris, rng.integers(0, 80), replace=False)
-        got, got_cam, got_tri = index.shared(tris, open_cam)
+        got, got_cam, got_value = index.shared(tris, open_cam, 3 * tris + 1)
         plain = clustering.ranges(h.tri_ptr, tris)
         np.testing.assert_array_equal(got, plain[open_cam[h.cam[plain]]])
         np.testing.assert_array_equal(got_cam, h.cam[got])
-        np.testing.assert_array_equal(got_tri, h.tri[got])
+        np.testing.assert_array_equal(got_value, 3 * h.tri[got] + 1)
     assert not open_cam.all()
 
 
@@ -70,7 +70,7 @@ def test_overlap_with_new_equals_the_full_table() -> None:
         shared = plain[open_cam[h.cam[plain]]]
         for min_shared in (0, 1, 20, 60):
             cams, ov = selection._overlap_with_new(
-                h, shared, h.cam[shared], h.tri[shared], cell_in_new, cells_seen, c, min_shared
+                h, shared, h.cam[shared], cell_in_new[h.tri[shared]], cells_seen, c, min_shared
             )
             full = np.zeros(h.n_cams)
             full[cams] = ov
