@@ -188,8 +188,8 @@ class Histograms:
         parts = reduced.parts
         parts.reverse()  # pop from the end: each chunk is freed once written
         while parts:
-            first_cam, cams, t, b, c = parts.pop()
-            dest = _counting_sort_dest(t.astype(np.int64) * (n_bins + 1) + b, cams, fill)
+            first_cam, cams, slot, c = parts.pop()
+            dest = _counting_sort_dest(slot, cams, fill)
             cam[dest] = np.repeat(np.arange(first_cam, first_cam + len(cams), dtype=np.int32), cams)
             cell[dest] = c
             cam_order[done : done + len(dest)] = dest
@@ -254,11 +254,12 @@ def _counting_sort_dest(slot: np.ndarray, per_cam: np.ndarray, fill: np.ndarray)
 
 @dataclass
 class ReducedPairs:
-    """Visibility chunks reduced to 7 bytes per pair, in camera order, with the counts a
-    counting sort needs. `parts`: (first camera, pairs per camera, tri int32, bin int8,
-    cell int16) per chunk; emptied by `Histograms.from_reduced`."""
+    """Visibility chunks reduced to 6 bytes per pair (10 beyond 2^31 slots), in camera order,
+    with the counts a counting sort needs. `parts`: (first camera, pairs per camera, slot
+    tri * (n_bins + 1) + bin (int32, or int64 when there are more slots), cell int16) per
+    chunk; emptied by `Histograms.from_reduced`."""
 
-    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]
     slot_count: np.ndarray  # (n_tris * (n_bins + 1),) pairs per (triangle, bin) slot
     cam_count: np.ndarray  # (n_cams,) pairs per camera
     n_bins: int
@@ -283,15 +284,17 @@ def reduce_chunks(
 ) -> ReducedPairs:
     """Reduce a stream of camera chunks (first camera, pairs with `cam` counted from it, in
     camera order, as `visibility.iter_visible_pairs` yields them) at once to what the histograms
-    keep: triangle, bin (n_bins beyond the maximum angle) and overlap-grid cell. With the 12-byte
-    form written by `Histograms.from_reduced`, the peak is about 23 bytes per pair (the full
+    keep: the (triangle, bin) slot (bin n_bins beyond the maximum angle) and overlap-grid cell.
+    With the 12-byte form written by `Histograms.from_reduced`, the peak is about 22 bytes per
+    pair (the full
     pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
     `PlanningError` (memory guard). `on_chunk(cameras, pairs)` is called per chunk."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
     gx, gy = grid
     slot_count = np.zeros(n_tris * (n_bins + 1), dtype=np.int64)
     cam_count = np.zeros(n_cams, dtype=np.int64)
-    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    slot_type = np.int32 if len(slot_count) < 2**31 else np.int64
     n_pairs = n_rays = n_cast = 0
     for start, p in chunks:
         b = bin_index(p.angle_rad, bin_width_rad, max_angle_rad)
@@ -309,7 +312,7 @@ def reduce_chunks(
         else:
             uniq, cnt = np.unique(slot, return_counts=True)
             slot_count[uniq] += cnt
-        parts.append((start, cams, np.asarray(p.tri, dtype=np.int32), b, cell))
+        parts.append((start, cams, slot.astype(slot_type), cell))
         n_pairs += len(p)
         n_rays += p.n_tested
         n_cast += p.n_cast
