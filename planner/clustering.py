@@ -102,6 +102,7 @@ class Histograms:
     tri_ptr: np.ndarray  # (n_tris + 1,) pairs of triangle t: tri_ptr[t]:tri_ptr[t + 1]
     slot_ptr: np.ndarray  # (n_tris * (n_bins + 1) + 1,)
     bins_mask: np.ndarray  # (n_tris,) bit b set when bin b of T_H is non-empty
+    cam_hist_count: np.ndarray  # (n_cams,) pairs of each camera in some T_H (its support)
 
     def __len__(self) -> int:
         return len(self.cam)
@@ -223,6 +224,7 @@ class Histograms:
             tri_ptr=slot_ptr[:: n_bins + 1],
             slot_ptr=slot_ptr,
             bins_mask=bins_mask,
+            cam_hist_count=reduced.cam_hist_count,
         )
 
     def slot(self, pair_idx: np.ndarray) -> np.ndarray:
@@ -262,6 +264,7 @@ class ReducedPairs:
     parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]
     slot_count: np.ndarray  # (n_tris * (n_bins + 1),) pairs per (triangle, bin) slot
     cam_count: np.ndarray  # (n_cams,) pairs per camera
+    cam_hist_count: np.ndarray  # (n_cams,) of them, pairs at up to the maximum angle
     n_bins: int
     grid: tuple[int, int]
     n_rays: int  # segments tested (visibility's `Pairs.n_tested`, summed)
@@ -293,12 +296,14 @@ def reduce_chunks(
     gx, gy = grid
     slot_count = np.zeros(n_tris * (n_bins + 1), dtype=np.int64)
     cam_count = np.zeros(n_cams, dtype=np.int64)
+    cam_hist_count = np.zeros(n_cams, dtype=np.int64)
     parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
     slot_type = np.int32 if len(slot_count) < 2**31 else np.int64
     n_pairs = n_rays = n_cast = 0
     for start, p in chunks:
         b = bin_index(p.angle_rad, bin_width_rad, max_angle_rad)
-        b[p.angle_rad > max_angle_rad + 1e-6] = n_bins
+        wide = p.angle_rad > max_angle_rad + 1e-6
+        b[wide] = n_bins
         col = np.minimum((p.u_px * np.float32(gx / camera.width_px)).astype(np.int16), gx - 1)
         row = np.minimum((p.v_px * np.float32(gy / camera.height_px)).astype(np.int16), gy - 1)
         cell = np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)
@@ -306,6 +311,7 @@ def reduce_chunks(
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
+        cam_hist_count[start : start + len(cams)] += cams - _per_run(wide, cams)
         slot = p.tri.astype(np.int64) * (n_bins + 1) + b
         if 8 * len(slot) >= len(slot_count):  # dense chunk: one pass, no sort
             slot_count += np.bincount(slot, minlength=len(slot_count))
@@ -324,4 +330,16 @@ def reduce_chunks(
             )
         if on_chunk:
             on_chunk(start, len(p))
-    return ReducedPairs(parts, slot_count, cam_count, n_bins, (gx, gy), n_rays, n_cast)
+    return ReducedPairs(
+        parts, slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
+    )
+
+
+def _per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(k,) number of True `flags` (p,) in each of k consecutive runs of `lengths` (k,)."""
+    out = np.zeros(len(lengths), dtype=np.int64)
+    nonempty = np.flatnonzero(lengths > 0)
+    if len(nonempty):
+        starts = (np.cumsum(lengths) - lengths)[nonempty]
+        out[nonempty] = np.add.reduceat(flags, starts, dtype=np.int64)
+    return out

@@ -393,7 +393,7 @@ def _plan_hoppe(
         del reduced
     with timer.stage("selection"):
         sel = _select(h, c, camera, params, n_fixed, progress)
-    vps = _viewpoints(c, sel.selected, np.bincount(h.cam[h.in_hist], minlength=len(c)))
+    vps = _viewpoints(c, sel.selected, h.cam_hist_count)
     counts = {
         "faces_in": len(mesh.faces),
         "max_edge_m": l_max,

@@ -212,7 +212,7 @@ def select_views(
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
 
     active = h.in_hist.copy()
-    support = np.bincount(cam[active], minlength=n_cams).astype(np.int64)
+    support = h.cam_hist_count.astype(np.int64)  # a copy: pairs of each camera in some T_H
     covered = np.zeros(n_tris, dtype=np.int64)
     info = np.zeros((n_tris, 3, 3))
     n_seen = np.zeros(n_tris, dtype=np.int64)

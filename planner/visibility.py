@@ -275,9 +275,9 @@ def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -
     pairs = Pairs(
         cam=ci.astype(np.int32),
         tri=ti.astype(np.int32),
-        angle_rad=np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32),
-        u_px=(fx * x / zz + cx).astype(np.float32),
-        v_px=(fy * y / zz + cy).astype(np.float32),
+        angle_rad=np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32, copy=False),
+        u_px=(fx * x / zz + cx).astype(np.float32, copy=False),
+        v_px=(fy * y / zz + cy).astype(np.float32, copy=False),
         depth_m=zz.astype(np.float32, copy=False),
         n_cast=n_cast,
     )

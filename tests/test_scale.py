@@ -69,6 +69,7 @@ def test_streamed_histograms_equal_the_one_shot_sort(scene) -> None:
     np.testing.assert_array_equal(h.cell, cell)
     np.testing.assert_array_equal(h.slot_ptr, ptr)
     np.testing.assert_array_equal(h.in_hist, b < 4)
+    np.testing.assert_array_equal(h.cam_hist_count, np.bincount(pairs.cam[b < 4], minlength=len(c)))
     # the camera index lists every pair of each camera exactly once
     for k in (0, len(c) // 2, len(c) - 1):
         np.testing.assert_array_equal(np.sort(h.cam_pairs(k)), np.flatnonzero(h.cam == k))
