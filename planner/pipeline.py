@@ -71,6 +71,8 @@ class PlanParams:
     max_pitch_deg: float = 90.0  # candidates may not look up more than this (0: never up)
     count_all: bool = False  # every triangle some candidate sees counts toward the target
     min_gain: float = 0.0  # stop when the last 5 views added less than this share
+    # matchable views: also need this many selected cameras within 30 deg of the normal
+    min_views: int = 0
     views: int | None = None  # orbit: the image count; hoppe2012: at most this many images
     # seeded selection (departure, README): the orbit at this front overlap is selected first,
     # the paper's greedy selection adds what it leaves unreconstructed; None: the paper's rule
@@ -97,6 +99,7 @@ class PlanParams:
             (self.scale > 0, "scale must be > 0"),
             (self.views is None or self.views >= 2, "views must be >= 2"),
             (0 <= self.min_gain < 1, "min gain must be in [0, 1)"),
+            (self.min_views >= 0, "min views must be >= 0"),
             (
                 self.skeleton_overlap is None or 0 <= self.skeleton_overlap < 1,
                 "skeleton overlap must be in [0, 1)",
@@ -465,6 +468,8 @@ def _select(
         match_angle_deg=params.match_angle_deg,
         count_all=params.count_all,
         min_gain=params.min_gain,
+        min_views=params.min_views,
+        close_bins=max(1, round(30.0 / params.bin_deg)),
         preselected=np.arange(len(c) - n_fixed, len(c)),
         progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
     )

@@ -27,6 +27,13 @@ overlap of shared points seen at up to 60 deg does not guarantee it. With `match
 axis is within that angle of their own; only when no such camera has support left does the
 plain overlap rule apply, and only then a new block.
 
+Matchable views (departure, `min_views`, off by default; `pnd-fly plan --min-views 3`): COLMAP
+keeps almost only points seen in >= 3 images (measured: 28 of 33,411 points of an SfM model
+have a track of 2), and SIFT matches views within about 30 deg of a surface's normal best, so a
+triangle whose conditions 1 or 2 hold with a single near-normal view is not yet reconstructed
+in practice. With `min_views` = k a triangle also needs k selected cameras in its histogram's
+first `close_bins` bins (0-30 deg), or one per non-empty such bin when it has fewer than k.
+
 Departure from Algorithm 1: when no candidate overlaps the selected set but some still have
 support (a second building, or a part the overlap chain cannot reach), the paper stops; with
 `new_blocks` (default) selection starts a new *image block* at the best of them, and the
@@ -183,6 +190,8 @@ def select_views(
     match_angle_deg: float | None = None,
     count_all: bool = False,
     min_gain: float = 0.0,
+    min_views: int = 0,
+    close_bins: int = 3,
     patience: int = 5,
     progress: Callable[[int, float], None] | None = None,
     preselected: np.ndarray | None = None,
@@ -207,6 +216,11 @@ def select_views(
     reconstructable = np.diff(h.tri_ptr) >= 1 if count_all else in_hist_ok
     n_wide = np.zeros(n_tris, dtype=np.int64)
     history: list[int] = []
+    # matchable views (departure, module docstring): a triangle also needs `min_views` selected
+    # cameras in its first `close_bins` bins, or one per such bin it has, if it has fewer
+    close_counts = h.bin_counts()[:, :close_bins]
+    need_close = np.minimum(min_views, np.count_nonzero(close_counts, axis=1))
+    n_close = np.zeros(n_tris, dtype=np.int64)
     n_counted = max(int(reconstructable.sum()), 1)
     n_target = target * n_counted
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
@@ -276,11 +290,15 @@ def select_views(
         a0, a1 = _jacobian_rows(h, own, R, camera)
         info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)
         n_seen[t_own] += 1
+        n_close[t_own[h.bin[own] < close_bins]] += 1
         # Reconstructed triangles support no camera any more.
         t_open = t_own[open_]
+        matchable = n_close[t_open] >= need_close[t_open]
         cond1 = (covered[t_open] == h.bins_mask[t_open]) & multi_bin[t_open] & (n_seen[t_open] >= 2)
         phi_now = e_optimality(info[t_open])
         cond2 = np.isfinite(phi_now) & (phi_now <= phi[t_open])
+        cond1 &= matchable
+        cond2 &= matchable
         done[t_open[cond2]] = 2
         done[t_open[cond1]] = 1
         newly = t_open[cond1 | cond2]

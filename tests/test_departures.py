@@ -132,3 +132,20 @@ def test_preselected_skeleton_first_then_greedy() -> None:
     # the skeleton is never cut short by the target: all of it is kept
     full = _select(h, R, cam, match_angle_deg=None, preselected=np.array([0, 1, 2, 3]))
     assert full.selected.tolist()[:4] == [0, 1, 2, 3]
+
+
+def test_min_views_needs_matchable_views_near_the_normal() -> None:
+    h, R, cam = _scene()
+    # paper: cameras 0 (0 deg) and 2 (35 deg) reconstruct triangles 0-3 by condition 2
+    paper = _select(h, R, cam, match_angle_deg=None)
+    assert paper.selected.tolist() == [0, 2]
+    assert paper.reconstructed[:4].tolist() == [2, 2, 2, 2]
+    # with min_views, triangles 0-3 (candidates in the 0-10 and 10-20 deg bins) need two
+    # selected cameras within 30 deg of the normal: camera 3 (15 deg) is added
+    sel = _select(h, R, cam, match_angle_deg=None, min_views=3)
+    assert sel.selected.tolist() == [0, 2, 3]
+    assert (sel.reconstructed[:6] > 0).all()
+    two = _select(h, R, cam, match_angle_deg=None, min_views=3, max_views=2)
+    assert two.reconstructed[:4].tolist() == [0, 0, 0, 0]
+    # triangles 4 and 5 have one close bin (camera 0's): one close view is all they can get
+    assert two.reconstructed[4:6].tolist() == [1, 1]

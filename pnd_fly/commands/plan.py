@@ -140,6 +140,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop when the last 5 images added less than this share of the surface (default off)",
     )
     parser.add_argument(
+        "--min-views",
+        type=int,
+        default=d.min_views,
+        metavar="K",
+        help="a triangle also needs K selected views within 30 deg of its normal (or one per "
+        "such histogram bin it has; default %(default)s: the paper's conditions alone)",
+    )
+    parser.add_argument(
         "--skeleton",
         type=float,
         default=None,
@@ -188,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
         match_angle_deg=args.match_angle if args.match_angle and args.match_angle > 0 else None,
         count_all=args.count_all,
         min_gain=args.min_gain,
+        min_views=args.min_views,
         skeleton_overlap=args.skeleton,
     )
     if args.oblique:
