@@ -19,8 +19,10 @@ visible pairs are estimated (the bound does not fit the memory, e.g. with PND_FL
 "decision_s" / "decision_cpu_s" are the seconds from before the mesh is read to the memory fit
 decision (the candidates kept, coarsened or refused). The ray casts
 alone are the
-same number of rays as the plan cast (random candidate-triangle segments of the same scene),
-cast on the same threads; "plan / rays" is the ratio of the plan's wall time to that. Prints
+same number of rays as the segments the plan tests for occlusion (`segments_tested`: random
+candidate-triangle segments of the same scene; the plan itself casts only `rays_cast` of them,
+the others' triangles having free viewing cones), cast on the same threads; "plan / rays" is
+the ratio of the plan's wall time to that. Prints
 one line per scene and asserts nothing.
 
     .venv/bin/python bench/bench_planner.py [--scenes house,house38k,...] [--bigben PATH]
