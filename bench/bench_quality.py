@@ -44,6 +44,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     # plan variants measured next to the default plan (`--variants`): PlanParams fields
     "seeded": {"skeleton_overlap": 0.3, "target": 0.99},
     "spacing-0.25": {"candidate_spacing": 0.25},
+    "max-angle-60": {"max_angle_deg": 60.0},
+    "target-0.99": {"target": 0.99},
+    "min-views-3": {"min_views": 3},
+    "min-views-3-target-0.99": {"min_views": 3, "target": 0.99},
+    "min-views-3-target-0.995": {"min_views": 3, "target": 0.995},
     "quality-options": {
         "match_angle_deg": 30.0,
         "oblique_deg": (15.0, 30.0),
