@@ -296,9 +296,8 @@ def select_views(
         matchable = n_close[t_open] >= need_close[t_open]
         cond1 = (covered[t_open] == h.bins_mask[t_open]) & multi_bin[t_open] & (n_seen[t_open] >= 2)
         phi_now = e_optimality(info[t_open])
-        cond2 = np.isfinite(phi_now) & (phi_now <= phi[t_open])
+        cond2 = np.isfinite(phi_now) & (phi_now <= phi[t_open]) & matchable
         cond1 &= matchable
-        cond2 &= matchable
         done[t_open[cond2]] = 2
         done[t_open[cond1]] = 1
         newly = t_open[cond1 | cond2]

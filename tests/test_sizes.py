@@ -33,7 +33,10 @@ FUNCTIONS = {
     "planner/evaluation/evaluate.py:evaluate_views": (125, "batched evaluation kernel"),
     "planner/visibility.py:visible_pairs": (120, "ray-casting kernel; issue of `scale` (raycast)"),
     "pnd_fly/commands/mission_args.py:add_arguments": (120, "argparse declarations only"),
-    "pnd_fly/commands/plan.py:add_arguments": (150, "argparse declarations only"),
+    "pnd_fly/commands/plan.py:add_arguments": (
+        160,
+        "argparse declarations only, one per option (each departure of issue 12 has one)",
+    ),
     "planner/evaluation/sfm.py:run_sfm_check": (
         130,
         "pycolmap pipeline steps in order, with the completeness figures; to split",

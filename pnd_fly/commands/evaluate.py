@@ -147,6 +147,14 @@ def _breakdown_rows(results: list[dict[str, Any]]) -> list[tuple[str, Any]]:
     return rows
 
 
+def _sfm_rows(*specs: tuple[str, str, int]) -> list[tuple[str, Any]]:
+    """Table rows (label, getter) of SfM result fields: (label, key, digits) each."""
+    return [
+        (label, lambda r, key=key, digits=digits: _fmt((r["sfm"] or {}).get(key), digits))
+        for label, key, digits in specs
+    ]
+
+
 def _print_table(results: list[dict[str, Any]]) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -183,22 +191,12 @@ def _print_table(results: list[dict[str, Any]]) -> None:
                 "SfM registered",
                 lambda r: "-" if not r["sfm"] else f"{r['sfm']['registered']}/{r['sfm']['images']}",
             ),
-            ("SfM points", lambda r: _fmt((r["sfm"] or {}).get("points"))),
-            (
-                "SfM points < 5 cm (%)",
-                lambda r: _fmt((r["sfm"] or {}).get("points_within_5cm_pct")),
-            ),
-            (
-                "SfM building points < 5 cm (%)",
-                lambda r: _fmt((r["sfm"] or {}).get("building_points_within_5cm_pct")),
-            ),
-            (
-                "SfM points < 50 cm (%)",
-                lambda r: _fmt((r["sfm"] or {}).get("points_within_50cm_pct")),
-            ),
-            (
-                "SfM models",
-                lambda r: _fmt((r["sfm"] or {}).get("models")),
+            *_sfm_rows(
+                ("SfM points", "points", 1),
+                ("SfM points < 5 cm (%)", "points_within_5cm_pct", 1),
+                ("SfM building points < 5 cm (%)", "building_points_within_5cm_pct", 1),
+                ("SfM points < 50 cm (%)", "points_within_50cm_pct", 1),
+                ("SfM models", "models", 1),
             ),
             (
                 "SfM completeness @0.10 m (%)",
@@ -209,17 +207,10 @@ def _print_table(results: list[dict[str, Any]]) -> None:
                 lambda r: _fmt(_completeness(r).get("at_0.25_m_pct")),
             ),
             *_breakdown_rows(results),
-            (
-                "SfM camera error mean (m)",
-                lambda r: _fmt((r["sfm"] or {}).get("camera_error_mean_m"), 3),
-            ),
-            (
-                "SfM cameras within 0.5 m",
-                lambda r: _fmt((r["sfm"] or {}).get("cameras_within_50cm")),
-            ),
-            (
-                "SfM camera error max (m)",
-                lambda r: _fmt((r["sfm"] or {}).get("camera_error_max_m"), 3),
+            *_sfm_rows(
+                ("SfM camera error mean (m)", "camera_error_mean_m", 3),
+                ("SfM cameras within 0.5 m", "cameras_within_50cm", 1),
+                ("SfM camera error max (m)", "camera_error_max_m", 3),
             ),
         ]
     for name, get in rows:
