@@ -180,6 +180,8 @@ def _row(label: str, r: dict[str, Any]) -> str:
 def _reach(plan: dict[str, Any], nets: dict[str, Any], orbits: list[str]) -> str:
     """The smallest measured orbit count reaching the plan's completeness @0.25 m."""
     goal = plan["completeness"].get("at_0.25_m_pct") or 0.0
+    if not plan.get("cameras_within_50cm"):
+        return "no goal: the plan's model placed no camera right (see the other runs)"
     got = {
         int(k.split("-")[1]): nets[k]["completeness"].get("at_0.25_m_pct") or 0.0 for k in orbits
     }
