@@ -49,6 +49,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "min-views-3": {"min_views": 3},
     "min-views-3-target-0.99": {"min_views": 3, "target": 0.99},
     "min-views-3-target-0.995": {"min_views": 3, "target": 0.995},
+    "min-views-3-target-1": {"min_views": 3, "target": 1.0},
     "quality-options": {
         "match_angle_deg": 30.0,
         "oblique_deg": (15.0, 30.0),
