@@ -311,7 +311,7 @@ def reduce_chunks(
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
-        cam_hist_count[start : start + len(cams)] += cams - _per_run(wide, cams)
+        cam_hist_count[start : start + len(cams)] += cams - per_run(wide, cams)
         slot = p.tri.astype(np.int64) * (n_bins + 1) + b
         if 8 * len(slot) >= len(slot_count):  # dense chunk: one pass, no sort
             slot_count += np.bincount(slot, minlength=len(slot_count))
@@ -335,7 +335,7 @@ def reduce_chunks(
     )
 
 
-def _per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+def per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """(k,) number of True `flags` (p,) in each of k consecutive runs of `lengths` (k,)."""
     out = np.zeros(len(lengths), dtype=np.int64)
     nonempty = np.flatnonzero(lengths > 0)

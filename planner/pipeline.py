@@ -469,7 +469,7 @@ def _select(
         count_all=params.count_all,
         min_gain=params.min_gain,
         min_views=params.min_views,
-        close_bins=max(1, round(30.0 / params.bin_deg)),
+        close_bins=max(1, round(selection.CLOSE_ANGLE_DEG / params.bin_deg)),
         preselected=np.arange(len(c) - n_fixed, len(c)),
         progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
     )

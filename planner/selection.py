@@ -50,10 +50,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, distinct_per_camera, ranges, runs
+from pnd_fly.planner.clustering import Histograms, distinct_per_camera, per_run, ranges, runs
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
+
+CLOSE_ANGLE_DEG = 30.0
+"""Matchable views (`min_views`): views this close to a triangle's normal count (SIFT's range)."""
 
 
 @dataclass(frozen=True)
@@ -99,15 +102,10 @@ class _OpenPairs:
         cameras (read here once, not gathered again by the caller), and `values` (one per
         triangle of `tris`) repeated over each triangle's pairs."""
         h, start, end = self.h, self.h.tri_ptr[tris], self.end[tris]
-        ptr = np.zeros(len(tris) + 1, dtype=np.int64)  # the runs read, in `idx` below
-        np.cumsum(end - start, out=ptr[1:])
-        idx = self.pos[runs(start, end)]
+        idx = self.pos[runs(start, end)]  # the runs read, one per triangle of `tris`
         cam = h.cam[idx]
         keep = open_cam[cam]
-        n_kept = np.zeros(len(tris), dtype=np.int64)  # kept per run, summed run by run
-        nonempty = np.flatnonzero(ptr[1:] > ptr[:-1])
-        if len(nonempty):
-            n_kept[nonempty] = np.add.reduceat(keep, ptr[nonempty], dtype=np.int64)
+        n_kept = per_run(keep, end - start)
         idx, cam = idx[keep], cam[keep]
         self.end[tris] = start + n_kept
         self.pos[runs(start, start + n_kept)] = idx
@@ -211,15 +209,15 @@ def select_views(
     n_cams, n_tris = h.n_cams, h.n_tris
     cam, tri, cell = h.cam, h.tri, h.cell
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
-    seen_by = h.bin_counts().sum(axis=1)  # cameras in T_H, from the slot counts
+    bin_counts = h.bin_counts()  # (n_tris, n_bins) cameras per bin of T_H
+    seen_by = bin_counts.sum(axis=1)
     in_hist_ok = seen_by >= 2
     reconstructable = np.diff(h.tri_ptr) >= 1 if count_all else in_hist_ok
     n_wide = np.zeros(n_tris, dtype=np.int64)
     history: list[int] = []
     # matchable views (departure, module docstring): a triangle also needs `min_views` selected
     # cameras in its first `close_bins` bins, or one per such bin it has, if it has fewer
-    close_counts = h.bin_counts()[:, :close_bins]
-    need_close = np.minimum(min_views, np.count_nonzero(close_counts, axis=1))
+    need_close = np.minimum(min_views, np.count_nonzero(bin_counts[:, :close_bins], axis=1))
     n_close = np.zeros(n_tris, dtype=np.int64)
     n_counted = max(int(reconstructable.sum()), 1)
     n_target = target * n_counted

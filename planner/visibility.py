@@ -347,8 +347,8 @@ def iter_visible_pairs(
     free: np.ndarray | None = None,
 ) -> Iterator[tuple[int, Pairs]]:
     """The pairs of `visible_pairs`, camera chunk by camera chunk, in camera order: yields
-    (first camera of the chunk, its pairs with `cam` counted from that camera) and the number of
-    rays cast in `Pairs.n_tested`. Chunks run on `workers` threads (default: all CPUs), at most
+    (first camera of the chunk, its pairs with `cam` counted from that camera), the segments
+    tested in `Pairs.n_tested` and the rays cast for them in `Pairs.n_cast`. Chunks run on `workers` threads (default: all CPUs), at most
     two chunks per thread ahead of the consumer, so memory stays bounded by what the consumer
     keeps. `free` (n,) bool: triangles whose viewing cones no face meets (`cones.free_cones`
     at `max_angle_rad` and `max_reach_m`): their segments are clear without a ray cast, the
