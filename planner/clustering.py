@@ -81,16 +81,14 @@ class Histograms:
     The pairs are stored sorted by (triangle, bin), with the pairs seen at more than the
     maximum angle (kept for the overlap test only) in an extra slot after the last bin. So the
     pairs of a triangle, and of one bin of one triangle, are contiguous runs; `cam_order` lists
-    the pairs of each camera. Per pair only what selection needs is kept (12 bytes): camera,
-    triangle, bin and the overlap-grid cell of the triangle centre in the image; projection
-    Jacobians are recomputed from `centres` and `positions` when needed.
+    the pairs of each camera. Per pair only what selection needs is kept (9 bytes with
+    `cam_order`): camera and the overlap-grid cell of the triangle centre in the image; the
+    triangle and bin follow from the run holding the pair (`slot_of`), projection Jacobians
+    are recomputed from `centres` and `positions` when needed.
     """
 
     cam: np.ndarray  # (p,) int32 camera of each pair, sorted by slot = tri * (n_bins + 1) + bin
-    tri: np.ndarray  # (p,) int32 triangle
-    bin: np.ndarray  # (p,) int8 bin (n_bins for pairs outside the histograms)
-    cell: np.ndarray  # (p,) int16 cell of the overlap grid holding the centre in the image
-    in_hist: np.ndarray  # (p,) bool: angle <= max angle
+    cell: np.ndarray  # (p,) uint8 (int16 beyond 256 cells) overlap-grid cell of the centre
     n_bins: int
     n_cams: int
     n_tris: int
@@ -183,36 +181,33 @@ class Histograms:
         np.cumsum(reduced.slot_count, out=slot_ptr[1:])
         fill = slot_ptr[:-1].copy()
         cam = np.empty(n_pairs, dtype=np.int32)
-        cell = np.empty(n_pairs, dtype=np.int16)
+        cell = np.empty(n_pairs, dtype=cell_dtype(reduced.grid))
         cam_order = np.empty(n_pairs, dtype=np.int32 if n_pairs < 2**31 else np.int64)
         done = 0
         parts = reduced.parts
-        parts.reverse()  # pop from the end: each chunk is freed once written
+        parts.reverse()  # pop from the end: each segment is freed once written
         while parts:
-            first_cam, cams, slot, c = parts.pop()
-            dest = _counting_sort_dest(slot, cams, fill)
-            cam[dest] = np.repeat(np.arange(first_cam, first_cam + len(cams), dtype=np.int32), cams)
-            cell[dest] = c
-            cam_order[done : done + len(dest)] = dest
-            done += len(dest)
+            first_cam, per_cam, slot, c = parts.pop()
+            ends = np.cumsum(per_cam)
+            for a in range(0, len(per_cam), 128):  # 128 cameras at a time: small temporaries
+                cams = per_cam[a : a + 128]
+                lo, hi = int(ends[a] - cams[0]), int(ends[a + len(cams) - 1])
+                dest = _counting_sort_dest(slot[lo:hi], cams, fill)
+                first = first_cam + a
+                cam[dest] = np.repeat(np.arange(first, first + len(cams), dtype=np.int32), cams)
+                cell[dest] = c[lo:hi]
+                cam_order[done : done + len(dest)] = dest
+                done += len(dest)
+            del slot, c
         if not np.array_equal(fill, slot_ptr[1:]):  # a camera listed a triangle twice
             raise ValueError("duplicate camera-triangle pairs in the visibility chunks")
-        # Sorted by slot, so triangle and bin follow from the slot counts (no scatter).
-        slot_count = reduced.slot_count
-        tri = np.repeat(
-            np.arange(n_tris, dtype=np.int32), slot_count.reshape(n_tris, n_bins + 1).sum(axis=1)
-        )
-        bins = np.repeat(np.tile(np.arange(n_bins + 1, dtype=np.int8), n_tris), slot_count)
         cam_ptr = np.zeros(n_cams + 1, dtype=np.int64)
         np.cumsum(reduced.cam_count, out=cam_ptr[1:])
         counts = np.diff(slot_ptr).reshape(n_tris, n_bins + 1)[:, :n_bins]
         bins_mask = ((counts > 0) * (1 << np.arange(n_bins))).sum(axis=1)
         return cls(
             cam=cam,
-            tri=tri,
-            bin=bins,
             cell=cell,
-            in_hist=bins < n_bins,
             n_bins=n_bins,
             n_cams=n_cams,
             n_tris=n_tris,
@@ -227,9 +222,19 @@ class Histograms:
             cam_hist_count=reduced.cam_hist_count,
         )
 
-    def slot(self, pair_idx: np.ndarray) -> np.ndarray:
-        """(k,) the (triangle, bin) slot of pairs."""
-        return self.tri[pair_idx].astype(np.int64) * (self.n_bins + 1) + self.bin[pair_idx]
+    def slot_of(self, pair_idx: np.ndarray) -> np.ndarray:
+        """(k,) int64 (triangle, bin) slot tri * (n_bins + 1) + bin of the pairs at positions
+        `pair_idx` (k,): the run of `slot_ptr` holding each (a binary search, no stored array)."""
+        return np.searchsorted(self.slot_ptr, pair_idx, side="right") - 1
+
+    def tri_bin_of(self, pair_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k,) int64 triangle and (k,) int64 bin (n_bins beyond the maximum angle) of pairs."""
+        return np.divmod(self.slot_of(pair_idx), self.n_bins + 1)
+
+    def in_hist(self) -> np.ndarray:
+        """(p,) bool, a new array: the pair's angle is at most the maximum angle (in T_H)."""
+        in_bins = np.arange(self.n_bins + 1) < self.n_bins
+        return np.repeat(np.tile(in_bins, self.n_tris), np.diff(self.slot_ptr))
 
     def bin_counts(self) -> np.ndarray:
         """(n_tris, n_bins) cameras per bin."""
@@ -254,12 +259,39 @@ def _counting_sort_dest(slot: np.ndarray, per_cam: np.ndarray, fill: np.ndarray)
     return dest
 
 
+def cell_dtype(grid: tuple[int, int]) -> type[np.unsignedinteger] | type[np.signedinteger]:
+    """The narrowest integer type of the cells of an overlap grid (columns, rows)."""
+    return np.uint8 if grid[0] * grid[1] <= 256 else np.int16
+
+
+SEGMENT_PAIRS = 1 << 25
+"""Reduced chunks are merged into segments of at least this many pairs: arrays of >= 32 MiB,
+which the allocator maps, and returns to the system when `Histograms.from_reduced` frees them
+(glibc keeps small freed blocks in its heap, so freeing the chunks one by one did not lower the
+peak: Big Ben, 194M pairs, 1.7 GB)."""
+
+
+def _merge_parts(
+    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """One part of consecutive reduced chunks (first camera, pairs per camera, slot, cell):
+    the cameras between or after a chunk's last camera with a pair get 0 pairs."""
+    if len(parts) == 1:
+        return parts[0]
+    first, last = parts[0][0], parts[-1][0] + len(parts[-1][1])
+    per_cam = np.zeros(last - first, dtype=np.int64)
+    for start, cams, _, _ in parts:
+        per_cam[start - first : start - first + len(cams)] = cams
+    slot = np.concatenate([p[2] for p in parts])
+    return first, per_cam, slot, np.concatenate([p[3] for p in parts])
+
+
 @dataclass
 class ReducedPairs:
-    """Visibility chunks reduced to 6 bytes per pair (10 beyond 2^31 slots), in camera order,
+    """Visibility chunks reduced to 5 bytes per pair (9 beyond 2^31 slots), in camera order,
     with the counts a counting sort needs. `parts`: (first camera, pairs per camera, slot
-    tri * (n_bins + 1) + bin (int32, or int64 when there are more slots), cell int16) per
-    chunk; emptied by `Histograms.from_reduced`."""
+    tri * (n_bins + 1) + bin (int32, or int64 when there are more slots), cell (`cell_dtype`))
+    per segment of chunks (`SEGMENT_PAIRS`); emptied by `Histograms.from_reduced`."""
 
     parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]
     slot_count: np.ndarray  # (n_tris * (n_bins + 1),) pairs per (triangle, bin) slot
@@ -288,9 +320,8 @@ def reduce_chunks(
     """Reduce a stream of camera chunks (first camera, pairs with `cam` counted from it, in
     camera order, as `visibility.iter_visible_pairs` yields them) at once to what the histograms
     keep: the (triangle, bin) slot (bin n_bins beyond the maximum angle) and overlap-grid cell.
-    With the 12-byte form written by `Histograms.from_reduced`, the peak is about 22 bytes per
-    pair (the full
-    pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
+    `Histograms.from_reduced` writes the 9-byte form while it frees these 5 bytes, chunk by
+    chunk (the full pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
     `PlanningError` (memory guard). `on_chunk(cameras, pairs)` is called per chunk."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
     gx, gy = grid
@@ -298,7 +329,9 @@ def reduce_chunks(
     cam_count = np.zeros(n_cams, dtype=np.int64)
     cam_hist_count = np.zeros(n_cams, dtype=np.int64)
     parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    pending: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # the next segment's
     slot_type = np.int32 if len(slot_count) < 2**31 else np.int64
+    cell_type = cell_dtype((gx, gy))
     n_pairs = n_rays = n_cast = 0
     for start, p in chunks:
         b = bin_index(p.angle_rad, bin_width_rad, max_angle_rad)
@@ -306,7 +339,7 @@ def reduce_chunks(
         b[wide] = n_bins
         col = np.minimum((p.u_px * np.float32(gx / camera.width_px)).astype(np.int16), gx - 1)
         row = np.minimum((p.v_px * np.float32(gy / camera.height_px)).astype(np.int16), gy - 1)
-        cell = np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)
+        cell = (np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)).astype(cell_type)
         # pairs per camera of the chunk (p.cam is sorted): as bincount, without a pass over p
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
@@ -318,7 +351,10 @@ def reduce_chunks(
         else:
             uniq, cnt = np.unique(slot, return_counts=True)
             slot_count[uniq] += cnt
-        parts.append((start, cams, slot.astype(slot_type), cell))
+        pending.append((start, cams, slot.astype(slot_type), cell))
+        if sum(len(q[2]) for q in pending) >= SEGMENT_PAIRS:
+            parts.append(_merge_parts(pending))
+            pending = []
         n_pairs += len(p)
         n_rays += p.n_tested
         n_cast += p.n_cast
@@ -330,6 +366,8 @@ def reduce_chunks(
             )
         if on_chunk:
             on_chunk(start, len(p))
+    if pending:
+        parts.append(_merge_parts(pending))
     return ReducedPairs(
         parts, slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
     )

@@ -71,11 +71,14 @@ class Selection:
     stop_reason: str
 
 
-def _jacobian_rows(h: Histograms, pair_idx: np.ndarray, R: np.ndarray, camera: Camera):
-    """Projection Jacobian rows (a0, a1: (k, 3)) of the pairs `pair_idx`, from the geometry."""
+def _jacobian_rows(
+    h: Histograms, pair_idx: np.ndarray, tri: np.ndarray, R: np.ndarray, camera: Camera
+):
+    """Projection Jacobian rows (a0, a1: (k, 3)) of the pairs `pair_idx` (k,) of triangles
+    `tri` (k,), from the geometry."""
     cam = h.cam[pair_idx]
     Rk = np.take(R, cam, axis=0)  # np.take: ~3x faster than fancy indexing of rows
-    X = np.take(h.centres, h.tri[pair_idx], axis=0) - np.take(h.positions, cam, axis=0)
+    X = np.take(h.centres, tri, axis=0) - np.take(h.positions, cam, axis=0)
     Xc = np.einsum("ki,kij->kj", X, Rk)
     z = Xc[:, 2]
     return projection_jacobian_rows(Rk, Xc[:, 0] / z, Xc[:, 1] / z, z, camera.fx_px, camera.fy_px)
@@ -90,8 +93,10 @@ class _OpenPairs:
 
     def __init__(self, h: Histograms) -> None:
         self.h = h
-        # (p,) positions; triangle t's open pairs are pos[tri_ptr[t]:end[t]]
-        self.pos = np.arange(len(h), dtype=np.int32 if len(h) < 2**31 else np.int64)
+        # (p,) offsets in the triangle's run; triangle t's open pairs are at positions
+        # tri_ptr[t] + off[tri_ptr[t]:end[t]] (uint16 while every run is shorter than 2^16)
+        longest = int(np.diff(h.tri_ptr).max(initial=0))
+        self.off = _run_offsets(h.tri_ptr, np.uint16 if longest < 2**16 else np.int64)
         self.end = h.tri_ptr[1:].copy()  # (n_tris,)
 
     def shared(
@@ -102,14 +107,29 @@ class _OpenPairs:
         cameras (read here once, not gathered again by the caller), and `values` (one per
         triangle of `tris`) repeated over each triangle's pairs."""
         h, start, end = self.h, self.h.tri_ptr[tris], self.end[tris]
-        idx = self.pos[runs(start, end)]  # the runs read, one per triangle of `tris`
+        off = self.off[runs(start, end)]  # the runs read, one per triangle of `tris`
+        idx = np.repeat(start, end - start) + off
         cam = h.cam[idx]
         keep = open_cam[cam]
         n_kept = per_run(keep, end - start)
         idx, cam = idx[keep], cam[keep]
         self.end[tris] = start + n_kept
-        self.pos[runs(start, start + n_kept)] = idx
+        self.off[runs(start, start + n_kept)] = off[keep]
         return idx, cam, np.repeat(values, n_kept)
+
+
+def _run_offsets(ptr: np.ndarray, dtype: type[np.integer]) -> np.ndarray:
+    """(ptr[-1],) each position's offset in its run ptr[i]:ptr[i + 1], in `dtype` (which
+    holds the longest run): one cumulative sum of unit steps, in `dtype`, that wraps to 0 at
+    the head of every run (no int64 temporary of every pair)."""
+    lengths = np.diff(ptr)
+    heads, lengths = ptr[:-1][lengths > 0], lengths[lengths > 0]
+    step = np.ones(int(ptr[-1]), dtype=dtype)
+    if len(step):
+        step[0] = 0
+        step[heads[1:]] = (1 - lengths[:-1]).astype(dtype)  # modulo 2^bits: back to 0
+        np.cumsum(step, out=step, dtype=dtype)
+    return step
 
 
 def _overlap_with_new(
@@ -165,9 +185,9 @@ def monte_carlo_threshold(
             second = (first[extra] + 1 + rng.integers(0, c - 1)) % c
             pick.append(start[extra] + second)
             groups.append(tri_of_key[extra])
-        idx = np.concatenate(pick)
-        a0, a1 = _jacobian_rows(h, idx, R, camera)
-        info = information_sum(a0, a1, np.concatenate(groups), h.n_tris, sigma_px)
+        idx, tri = np.concatenate(pick), np.concatenate(groups)
+        a0, a1 = _jacobian_rows(h, idx, tri, R, camera)
+        info = information_sum(a0, a1, tri, h.n_tris, sigma_px)
         total += e_optimality(info)
     return total / trials
 
@@ -207,7 +227,7 @@ def select_views(
     """
     rng = np.random.default_rng(seed)
     n_cams, n_tris = h.n_cams, h.n_tris
-    cam, tri, cell = h.cam, h.tri, h.cell
+    cam, cell = h.cam, h.cell
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
     bin_counts = h.bin_counts()  # (n_tris, n_bins) cameras per bin of T_H
     seen_by = bin_counts.sum(axis=1)
@@ -223,7 +243,7 @@ def select_views(
     n_target = target * n_counted
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
 
-    active = h.in_hist.copy()
+    active = h.in_hist()
     support = h.cam_hist_count.astype(np.int64)  # a copy: pairs of each camera in some T_H
     covered = np.zeros(n_tris, dtype=np.int64)
     info = np.zeros((n_tris, 3, 3))
@@ -279,16 +299,18 @@ def select_views(
         selected.append(c)
         chosen[c] = True
         own_all = h.cam_pairs(c)
-        own = own_all[h.in_hist[own_all]]
-        t_own = tri[own]
+        s_all = h.slot_of(own_all)
+        t_all, b_all = np.divmod(s_all, h.n_bins + 1)
+        in_hist = b_all < h.n_bins
+        own, s_own, t_own, b_own = own_all[in_hist], s_all[in_hist], t_all[in_hist], b_all[in_hist]
         # Histogram update: in every T_H containing c, remove all cameras of c's bin.
         open_ = done[t_own] == 0
-        deactivate(ranges(h.slot_ptr, h.slot(own[open_])))
-        covered[t_own] |= 1 << h.bin[own]
-        a0, a1 = _jacobian_rows(h, own, R, camera)
+        deactivate(ranges(h.slot_ptr, s_own[open_]))
+        covered[t_own] |= 1 << b_own
+        a0, a1 = _jacobian_rows(h, own, t_own, R, camera)
         info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)
         n_seen[t_own] += 1
-        n_close[t_own[h.bin[own] < close_bins]] += 1
+        n_close[t_own[b_own < close_bins]] += 1
         # Reconstructed triangles support no camera any more.
         t_open = t_own[open_]
         matchable = n_close[t_open] >= need_close[t_open]
@@ -304,7 +326,6 @@ def select_views(
         support[c] = 0
         n_done += int(np.count_nonzero(reconstructable[newly]))
         # Overlap of every other candidate with c, over the triangle centres both see.
-        t_all = tri[own_all]
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
         shared = open_pairs.shared(t_all, open_cam, cell[own_all])  # in triangle order

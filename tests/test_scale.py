@@ -54,7 +54,10 @@ def _reference_histograms(pairs: visibility.Pairs, n_tris: int, grid=(16, 12)):
     return pairs.cam[order], pairs.tri[order], b[order], cell[order], ptr
 
 
-def test_streamed_histograms_equal_the_one_shot_sort(scene) -> None:
+@pytest.mark.parametrize("segment_pairs", [clustering.SEGMENT_PAIRS, 3000])
+def test_streamed_histograms_equal_the_one_shot_sort(scene, monkeypatch, segment_pairs) -> None:
+    """Also with the chunks merged into many segments (3000 pairs)."""
+    monkeypatch.setattr(clustering, "SEGMENT_PAIRS", segment_pairs)
     sub, c, args = scene
     pairs = visibility.visible_pairs(*args, np.radians(60), 1.5 * 0.008, chunk=16)
     assert len(pairs) > 10_000
@@ -64,16 +67,50 @@ def test_streamed_histograms_equal_the_one_shot_sort(scene) -> None:
         chunks, sub.triangles_center, c.positions, CAM, np.radians(10), np.radians(40)
     )
     np.testing.assert_array_equal(h.cam, cam)
-    np.testing.assert_array_equal(h.tri, tri)
-    np.testing.assert_array_equal(h.bin, b)
+    every = np.arange(len(h))
+    np.testing.assert_array_equal(h.slot_of(every), tri.astype(np.int64) * 5 + b)
+    np.testing.assert_array_equal(h.tri_bin_of(every)[0], tri)
+    np.testing.assert_array_equal(h.tri_bin_of(every)[1], b)
     np.testing.assert_array_equal(h.cell, cell)
     np.testing.assert_array_equal(h.slot_ptr, ptr)
-    np.testing.assert_array_equal(h.in_hist, b < 4)
+    np.testing.assert_array_equal(h.in_hist(), b < 4)
     np.testing.assert_array_equal(h.cam_hist_count, np.bincount(pairs.cam[b < 4], minlength=len(c)))
     # the camera index lists every pair of each camera exactly once
     for k in (0, len(c) // 2, len(c) - 1):
         np.testing.assert_array_equal(np.sort(h.cam_pairs(k)), np.flatnonzero(h.cam == k))
     assert np.array_equal(np.sort(h.cam_order), np.arange(len(h)))
+
+
+def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
+    """Chunks whose last cameras, or all cameras, see nothing, merged into segments of a few
+    chunks: the same histograms as one chunk of every pair."""
+    rng = np.random.default_rng(5)
+    n_cams, n_tris = 96, 200
+    seen = rng.random((n_cams, n_tris)) < 0.2
+    seen[10:16] = seen[40:48] = seen[90:] = False  # chunk tails and a whole chunk (40-47)
+    cam_i, tri_i = np.nonzero(seen)
+    k = len(cam_i)
+    pairs = visibility.Pairs(
+        cam=cam_i.astype(np.int32),
+        tri=tri_i.astype(np.int32),
+        angle_rad=rng.uniform(0, np.radians(60), k).astype(np.float32),
+        u_px=rng.uniform(0, CAM.width_px, k).astype(np.float32),
+        v_px=rng.uniform(0, CAM.height_px, k).astype(np.float32),
+        depth_m=np.full(k, 20.0, dtype=np.float32),
+    )
+    centres, positions = rng.normal(size=(n_tris, 3)), rng.normal(size=(n_cams, 3)) + 20.0
+    geometry = (centres, positions, CAM, np.radians(10), np.radians(40))
+    whole = clustering.Histograms.build(pairs, *geometry)
+    chunks = []
+    for start in range(0, n_cams, 8):
+        sel = (cam_i >= start) & (cam_i < start + 8)
+        fields = (pairs.cam[sel] - start, *(f[sel] for f in (pairs.tri, pairs.angle_rad)))
+        rest = (pairs.u_px[sel], pairs.v_px[sel], pairs.depth_m[sel])
+        chunks.append((start, visibility.Pairs(*fields, *rest)))
+    monkeypatch.setattr(clustering, "SEGMENT_PAIRS", 700)  # 2-3 chunks per segment
+    streamed = clustering.Histograms.from_chunks(chunks, *geometry)
+    for f in ("cam", "cell", "slot_ptr", "cam_ptr", "cam_order", "bins_mask", "cam_hist_count"):
+        np.testing.assert_array_equal(getattr(streamed, f), getattr(whole, f))
 
 
 def test_threads_do_not_change_the_pairs(scene) -> None:

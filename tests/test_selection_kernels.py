@@ -41,7 +41,7 @@ def test_open_pairs_equal_the_filtered_triangle_runs() -> None:
         plain = clustering.ranges(h.tri_ptr, tris)
         np.testing.assert_array_equal(got, plain[open_cam[h.cam[plain]]])
         np.testing.assert_array_equal(got_cam, h.cam[got])
-        np.testing.assert_array_equal(got_value, 3 * h.tri[got] + 1)
+        np.testing.assert_array_equal(got_value, 3 * h.tri_bin_of(got)[0] + 1)
     assert not open_cam.all()
 
 
@@ -50,7 +50,9 @@ def _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared):
     n_cells = h.grid[0] * h.grid[1]
     sc = h.cam[shared]
     in_other = clustering.distinct_per_camera(sc, h.cell[shared], h.n_cams, n_cells) / cells_seen
-    in_new = clustering.distinct_per_camera(sc, cell_in_new[h.tri[shared]], h.n_cams, n_cells)
+    in_new = clustering.distinct_per_camera(
+        sc, cell_in_new[h.tri_bin_of(shared)[0]], h.n_cams, n_cells
+    )
     ov = np.minimum(in_other, in_new / cells_seen[c])
     ov[np.bincount(sc, minlength=h.n_cams) < min_shared] = 0.0
     return ov
@@ -64,13 +66,14 @@ def test_overlap_with_new_equals_the_full_table() -> None:
     for c in (0, 7, 31):
         own = h.cam_pairs(c)
         cell_in_new = np.full(h.n_tris, -1, dtype=np.int64)
-        cell_in_new[h.tri[own]] = h.cell[own]
+        cell_in_new[h.tri_bin_of(own)[0]] = h.cell[own]
         open_cam = rng.random(h.n_cams) > 0.3
-        plain = clustering.ranges(h.tri_ptr, h.tri[own])
+        plain = clustering.ranges(h.tri_ptr, h.tri_bin_of(own)[0])
         shared = plain[open_cam[h.cam[plain]]]
         for min_shared in (0, 1, 20, 60):
+            new_cells = cell_in_new[h.tri_bin_of(shared)[0]]
             cams, ov = selection._overlap_with_new(
-                h, shared, h.cam[shared], cell_in_new[h.tri[shared]], cells_seen, c, min_shared
+                h, shared, h.cam[shared], new_cells, cells_seen, c, min_shared
             )
             full = np.zeros(h.n_cams)
             full[cams] = ov
@@ -78,3 +81,15 @@ def test_overlap_with_new_equals_the_full_table() -> None:
                 full, _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared)
             )
             assert (ov > 0).any() or min_shared == 60
+
+
+def test_run_offsets_are_positions_minus_their_run_start() -> None:
+    rng = np.random.default_rng(13)
+    for dtype, longest in ((np.uint16, 2**16 - 1), (np.int64, 70_000)):
+        for _ in range(30):
+            lengths = rng.integers(0, longest + 1, rng.integers(0, 12))
+            lengths[rng.random(len(lengths)) < 0.3] = 0  # empty runs
+            ptr = np.concatenate([[0], np.cumsum(lengths)])
+            got = selection._run_offsets(ptr, dtype)
+            assert got.dtype == dtype
+            np.testing.assert_array_equal(got, np.arange(ptr[-1]) - np.repeat(ptr[:-1], lengths))
