@@ -1,7 +1,9 @@
 """Benchmark buildings for the quality suite (bench/bench_quality.py).
 
 Metres, local frame, z up, ground at z = 0, no floor faces (like a mesh from a DSM), outward
-normals. Besides the two example buildings (`pnd_fly.examples`):
+normals. Besides the two example buildings (`pnd_fly.examples`: the meshes shipped in
+pnd_fly/data/, the same on every machine; the five below are built here with manifold3d
+booleans, whose triangulation can differ between manifold3d versions):
 
 - `eaves`: a 12 x 14.6 m house, eaves at 6.2 m, ridge at 9.8 m, 0.8 m roof overhangs all round
   (their undersides face down), a dormer and a chimney.

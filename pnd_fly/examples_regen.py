@@ -1,6 +1,7 @@
-"""Regenerate the example outputs: `python -m pnd_fly.examples_regen missions` writes the example
-meshes to examples/ and plans each into missions/<name>/ (viewpoints, mission, .plan, GeoJSON,
-KML, CSV) with the paper's settings (LX3, 8 mm GSD, r = 50, 3 m margin)."""
+"""Regenerate the example outputs: `python -m pnd_fly.examples_regen missions` (`make missions`)
+copies the packaged example meshes to examples/ (as `pnd-fly examples -o examples` does) and plans
+each into missions/<name>/ (viewpoints, mission, .plan, GeoJSON, KML, CSV) with the paper's
+settings (LX3, 8 mm GSD, r = 50, 3 m margin)."""
 
 from __future__ import annotations
 

@@ -128,9 +128,18 @@ def assert_all_captured(tmp_path: Path, outputs: list[str]) -> None:
     assert captured == planned, (sorted(planned - captured), outputs[4], outputs[6])
 
 
+def assert_plan_is_the_shipped_one(tmp_path: Path) -> None:
+    """The flow's `pnd-fly examples` + `pnd-fly plan` give the shipped missions/house: same
+    mesh, same items, same launch point and georef (mission.json's integrity digests)."""
+    flown = json.loads((tmp_path / "missions" / "house" / "mission.json").read_text())
+    shipped = json.loads((ROOT / "missions" / "house" / "mission.json").read_text())
+    assert flown["integrity"] == shipped["integrity"]
+
+
 @pytest.mark.slow
 def test_readme_flow_with_the_builtin_simulator(tmp_path: Path) -> None:
     outputs = run_flow(tmp_path, free_udp_port(), None)
+    assert_plan_is_the_shipped_one(tmp_path)
     assert "launch point of missions/house" in outputs[2]
     dry = outputs[3]
     assert "dry_run" in dry and "preflight home: ok" in dry, dry

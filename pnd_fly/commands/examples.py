@@ -1,10 +1,14 @@
-"""`pnd-fly examples -o DIR`: write the example buildings (house, tower) as PLY meshes."""
+"""`pnd-fly examples -o DIR`: copy the example buildings (house, tower) shipped with pnd-fly as
+DIR/house.ply and DIR/tower.ply, the same bytes on every machine."""
 
 from __future__ import annotations
 
 import argparse
 
-HELP = "write the example building meshes (house with wing and overhangs, crenellated tower)"
+HELP = (
+    "copy the example building meshes shipped with pnd-fly (house with wing and overhangs, "
+    "crenellated tower) into a folder"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
