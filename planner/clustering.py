@@ -265,25 +265,47 @@ def cell_dtype(grid: tuple[int, int]) -> type[np.unsignedinteger] | type[np.sign
 
 
 SEGMENT_PAIRS = 1 << 25
-"""Reduced chunks are merged into segments of at least this many pairs: arrays of >= 32 MiB,
-which the allocator maps, and returns to the system when `Histograms.from_reduced` frees them
-(glibc keeps small freed blocks in its heap, so freeing the chunks one by one did not lower the
-peak: Big Ben, 194M pairs, 1.7 GB)."""
+"""Reduced chunks are written into segments of this many pairs: arrays of >= 32 MiB, which the
+allocator maps (the untouched tail of the last one costs no memory) and returns to the system
+when `Histograms.from_reduced` frees them (glibc keeps small freed blocks in its heap, so
+freeing chunks one by one did not lower the peak: Big Ben, 194M pairs, 1.7 GB)."""
 
 
-def _merge_parts(
-    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]],
-) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """One part of consecutive reduced chunks (first camera, pairs per camera, slot, cell):
-    the cameras between or after a chunk's last camera with a pair get 0 pairs."""
-    if len(parts) == 1:
-        return parts[0]
-    first, last = parts[0][0], parts[-1][0] + len(parts[-1][1])
-    per_cam = np.zeros(last - first, dtype=np.int64)
-    for start, cams, _, _ in parts:
-        per_cam[start - first : start - first + len(cams)] = cams
-    slot = np.concatenate([p[2] for p in parts])
-    return first, per_cam, slot, np.concatenate([p[3] for p in parts])
+class _Segments:
+    """The parts of `ReducedPairs`: (first camera, pairs per camera, slot, cell) per segment,
+    each chunk's slots and cells written into the open segment's buffers (no copy later)."""
+
+    def __init__(self, slot_type: type[np.integer], cell_type: type[np.integer]) -> None:
+        self.types = (slot_type, cell_type)
+        self.parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.buffers: tuple[np.ndarray, np.ndarray] | None = None
+        self.n = 0
+        self.cams: list[tuple[int, np.ndarray]] = []  # the open segment's chunks
+
+    def add(self, start: int, cams: np.ndarray, slot: np.ndarray, cell: np.ndarray) -> None:
+        """A chunk from camera `start`: pairs per camera (cameras after its last camera with a
+        pair get 0), slots and cells (p,)."""
+        k = len(slot)
+        if self.buffers is None or self.n + k > len(self.buffers[0]):
+            self.close()
+            size = max(SEGMENT_PAIRS, k)
+            self.buffers = (np.empty(size, self.types[0]), np.empty(size, self.types[1]))
+        self.buffers[0][self.n : self.n + k] = slot
+        self.buffers[1][self.n : self.n + k] = cell
+        self.n += k
+        self.cams.append((start, cams))
+
+    def close(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """Close the open segment; the parts so far."""
+        if self.buffers is not None:
+            first, last = self.cams[0][0], self.cams[-1][0] + len(self.cams[-1][1])
+            per_cam = np.zeros(last - first, dtype=np.int64)
+            for start, cams in self.cams:
+                per_cam[start - first : start - first + len(cams)] = cams
+            slot, cell = self.buffers
+            self.parts.append((first, per_cam, slot[: self.n], cell[: self.n]))
+        self.buffers, self.n, self.cams = None, 0, []
+        return self.parts
 
 
 @dataclass
@@ -328,10 +350,8 @@ def reduce_chunks(
     slot_count = np.zeros(n_tris * (n_bins + 1), dtype=np.int64)
     cam_count = np.zeros(n_cams, dtype=np.int64)
     cam_hist_count = np.zeros(n_cams, dtype=np.int64)
-    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-    pending: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # the next segment's
     slot_type = np.int32 if len(slot_count) < 2**31 else np.int64
-    cell_type = cell_dtype((gx, gy))
+    segments = _Segments(slot_type, cell_dtype((gx, gy)))
     n_pairs = n_rays = n_cast = 0
     for start, p in chunks:
         b = bin_index(p.angle_rad, bin_width_rad, max_angle_rad)
@@ -339,7 +359,7 @@ def reduce_chunks(
         b[wide] = n_bins
         col = np.minimum((p.u_px * np.float32(gx / camera.width_px)).astype(np.int16), gx - 1)
         row = np.minimum((p.v_px * np.float32(gy / camera.height_px)).astype(np.int16), gy - 1)
-        cell = (np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)).astype(cell_type)
+        cell = np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)
         # pairs per camera of the chunk (p.cam is sorted): as bincount, without a pass over p
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
@@ -351,10 +371,7 @@ def reduce_chunks(
         else:
             uniq, cnt = np.unique(slot, return_counts=True)
             slot_count[uniq] += cnt
-        pending.append((start, cams, slot.astype(slot_type), cell))
-        if sum(len(q[2]) for q in pending) >= SEGMENT_PAIRS:
-            parts.append(_merge_parts(pending))
-            pending = []
+        segments.add(start, cams, slot, cell)
         n_pairs += len(p)
         n_rays += p.n_tested
         n_cast += p.n_cast
@@ -366,10 +383,8 @@ def reduce_chunks(
             )
         if on_chunk:
             on_chunk(start, len(p))
-    if pending:
-        parts.append(_merge_parts(pending))
     return ReducedPairs(
-        parts, slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
+        segments.close(), slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
     )
 
 

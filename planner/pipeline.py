@@ -152,6 +152,10 @@ def plan_size_check(params: PlanParams) -> Callable[[np.ndarray], None]:
     )
 
 
+VIS_CHUNK = 32
+"""Cameras per visibility chunk: one culling group of `visibility._chunk_pairs`, so a chunk's
+pairs are never concatenated from groups."""
+
 # caster, triangle centres, normals, camera, max angle (rad), max GSD (m), free cones
 VisArgs = tuple[RayCaster, np.ndarray, np.ndarray, Camera, float, float, np.ndarray | None]
 
@@ -191,7 +195,7 @@ def _stream_visibility(
 
     def vis_progress(start: int, n_pairs: int) -> None:
         if progress:
-            progress("visibility", min(start + 128, total), total)
+            progress("visibility", min(start + VIS_CHUNK, total), total)
 
     chunks = visibility.iter_visible_pairs(
         caster,
@@ -202,7 +206,7 @@ def _stream_visibility(
         camera,
         max_angle,
         max_gsd,
-        chunk=128,
+        chunk=VIS_CHUNK,
         free=free,
     )
     return clustering.reduce_chunks(

@@ -299,13 +299,12 @@ def select_views(
         selected.append(c)
         chosen[c] = True
         own_all = h.cam_pairs(c)
-        s_all = h.slot_of(own_all)
-        t_all, b_all = np.divmod(s_all, h.n_bins + 1)
+        t_all, b_all = h.tri_bin_of(own_all)
         in_hist = b_all < h.n_bins
-        own, s_own, t_own, b_own = own_all[in_hist], s_all[in_hist], t_all[in_hist], b_all[in_hist]
+        own, t_own, b_own = own_all[in_hist], t_all[in_hist], b_all[in_hist]
         # Histogram update: in every T_H containing c, remove all cameras of c's bin.
         open_ = done[t_own] == 0
-        deactivate(ranges(h.slot_ptr, s_own[open_]))
+        deactivate(ranges(h.slot_ptr, (t_own * (h.n_bins + 1) + b_own)[open_]))
         covered[t_own] |= 1 << b_own
         a0, a1 = _jacobian_rows(h, own, t_own, R, camera)
         info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)

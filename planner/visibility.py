@@ -233,55 +233,75 @@ def _dense_tests(
     return np.flatnonzero(ok), (along, dist2, x, y, z)
 
 
-def _tested_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
+def _tested_pairs(
+    scene: _Scene, C: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
     """The pairs of cameras (C (c, 3), R (c, 3, 3)) and the triangles of their live blocks that
-    pass the cheap tests: camera (local), triangle, and the float32 along-normal distance,
-    squared distance, camera x, y, z of each (camera-major, triangles ascending)."""
+    pass the cheap tests: camera (local), triangle, flat index in the dense (c, m) arrays and
+    those arrays (along-normal distance, squared distance, camera x, y, z; float32) of
+    `_dense_tests` (camera-major, triangles ascending)."""
     blocks = scene.blocks
     live = np.flatnonzero(
         blocks.candidates(C, R, scene.camera, scene.max_angle_rad, scene.max_depth_m)
     )
     if len(live) == 0:
-        i, f = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float32)
-        return i, i, f, f, f, f, f
+        i = np.zeros(0, dtype=np.int64)
+        return i, i, i, ()
     sub = np.sort(blocks.order[_ranges(blocks.ptr, live)])
     m = len(sub)
     flat, dense = _dense_tests(scene, C, R, sub)
     ci = flat // m
-    return (ci, sub[flat - ci * m], *(a.ravel()[flat] for a in dense))
+    return ci, sub[flat - ci * m], flat, dense
 
 
-def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -> tuple[Pairs, int]:
+def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -> Pairs:
     """The visible pairs of one camera chunk (C (c, 3), R (c, 3, 3); `cam` local to the chunk,
-    sorted by camera then triangle) and the number of rays cast. The cheap tests run on groups
-    of `group` cameras, each with its own block culling (fewer triangles per camera than one
-    culling for the whole chunk); the rays of the whole chunk go to Embree at once."""
+    sorted by camera then triangle), with the segments tested and rays cast. The tests run on
+    groups of `group` cameras, each with its own block culling (fewer triangles per camera
+    than one culling for the whole chunk) and its own ray casts; a chunk of one group is
+    returned as is (no concatenation)."""
+    parts = [
+        _group_pairs(scene, C[g : g + group], R[g : g + group]) for g in range(0, len(C), group)
+    ]
+    if len(parts) == 1:
+        return parts[0]
+    cam = np.concatenate(
+        [p.cam + np.int32(g) for p, g in zip(parts, range(0, len(C), group), strict=True)]
+    )
+    tri, angle, u, v, depth = (
+        np.concatenate([getattr(p, f) for p in parts])
+        for f in ("tri", "angle_rad", "u_px", "v_px", "depth_m")
+    )
+    tested, cast = sum(p.n_tested for p in parts), sum(p.n_cast for p in parts)
+    return Pairs(cam, tri, angle, u, v, depth, n_tested=tested, n_cast=cast)
+
+
+def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
+    """`_chunk_pairs` of one group of cameras: the cheap tests, the rays of the pairs that pass
+    them, and the fields of the visible pairs, gathered from the dense arrays once the rays
+    have removed the occluded pairs."""
     camera = scene.camera
-    parts = []
-    for g in range(0, len(C), group):
-        ci, *rest = _tested_pairs(scene, C[g : g + group], R[g : g + group])
-        parts.append((ci + g, *rest))
-    ci, ti, along, dist2, x, y, zz = (np.concatenate(f) for f in zip(*parts, strict=True))
-    del parts
+    ci, ti, flat, dense = _tested_pairs(scene, C, R)
     if len(ci) == 0:
-        return _empty_pairs(), 0
+        return _empty_pairs()
     clear, n_cast = _clear(scene, C, ci, ti)
-    n_rays = len(ci)
+    n_tested = len(ci)
     if not clear.all():
-        ci, ti, zz = ci[clear], ti[clear], zz[clear]
-        along, dist2, x, y = along[clear], dist2[clear], x[clear], y[clear]
+        ci, ti, flat = ci[clear], ti[clear], flat[clear]
+    along, dist2, x, y, zz = (a.ravel()[flat] for a in dense)
+    del dense
     cos = along / np.sqrt(np.maximum(dist2, 1e-12))
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
-    pairs = Pairs(
+    return Pairs(
         cam=ci.astype(np.int32),
         tri=ti.astype(np.int32),
         angle_rad=np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32, copy=False),
         u_px=(fx * x / zz + cx).astype(np.float32, copy=False),
         v_px=(fy * y / zz + cy).astype(np.float32, copy=False),
         depth_m=zz.astype(np.float32, copy=False),
+        n_tested=n_tested,
         n_cast=n_cast,
     )
-    return pairs, n_rays
 
 
 def _clear(scene: _Scene, C: np.ndarray, ci: np.ndarray, ti: np.ndarray) -> tuple[np.ndarray, int]:
@@ -363,10 +383,9 @@ def iter_visible_pairs(
     starts = list(range(0, len(positions), chunk))
 
     def run(start: int) -> tuple[int, Pairs]:
-        pairs, n_rays = _chunk_pairs(
+        return start, _chunk_pairs(
             scene, positions[start : start + chunk], Rs[start : start + chunk]
         )
-        return start, dataclasses.replace(pairs, n_tested=n_rays)
 
     n_workers = workers or default_workers()
     # One BLAS thread: the (chunk x 3) @ (3 x triangles) products are memory-bound, and

@@ -117,9 +117,13 @@ def test_threads_do_not_change_the_pairs(scene) -> None:
     _, _, args = scene
     one = visibility.visible_pairs(*args, np.radians(60), 0.012, chunk=8, workers=1)
     two = visibility.visible_pairs(*args, np.radians(60), 0.012, chunk=8, workers=3)
+    # chunks of several culling groups (32 cameras), the last one short
+    groups = visibility.visible_pairs(*args, np.radians(60), 0.012, chunk=100, workers=2)
     for f in ("cam", "tri", "angle_rad", "u_px", "v_px", "depth_m"):
         np.testing.assert_array_equal(getattr(one, f), getattr(two, f))
-    assert one.n_tested == two.n_tested >= len(one) > 0
+        np.testing.assert_array_equal(getattr(one, f), getattr(groups, f))
+    assert one.n_tested == two.n_tested == groups.n_tested >= len(one) > 0
+    assert one.n_cast == groups.n_cast
 
 
 def test_estimates_match_the_counts(scene) -> None:
