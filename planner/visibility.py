@@ -127,7 +127,7 @@ class Blocks:
         slack = self.spread_rad[None, near] + np.arcsin(np.clip(rho / np.maximum(dist, 1e-9), 0, 1))
         ok = (dist <= rho) | (np.arccos(np.clip(cos_a, -1, 1)) <= max_angle_rad + slack)
         # The bounding sphere meets the view frustum (4 side planes, in front, within depth)?
-        Xc = np.einsum("cbi,cij->cbj", rel, R)
+        Xc = rel @ R  # (c, nb near, 3) camera coordinates (matmul: 15x einsum here)
         ok &= Xc[..., 2] > -rho
         ok &= (dist - rho) * np.cos(np.arctan(half_diag)) <= max_depth_m
         for ax, f, c0, size in (
