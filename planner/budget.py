@@ -32,7 +32,10 @@ from pnd_fly.planner import candidates as cand
 
 log = logging.getLogger(__name__)
 
-BYTES_PER_PAIR = 48  # measured peak of visibility + histograms + selection per pair (Big Ben)
+# Peak of visibility + histograms + selection per pair: measured 48 (Big Ben) until the 9-byte
+# histograms; now about 14 (Big Ben: 3.0 GiB at 194M pairs, 0.6 GiB before visibility). Kept
+# at 48 so that which spacing a scene is coarsened to (its plan) does not change (issue 13).
+BYTES_PER_PAIR = 48
 BYTES_PER_TRIANGLE = 1800  # measured peak of subdivision + candidates per triangle (Big Ben)
 BYTES_PER_NEIGHBOUR = 24  # KD-tree pair list of the normal smoothing, per pair
 TRIANGLE_AREA_FRACTION = 0.18  # mean subdivided triangle area / max_edge^2 (measured, Rivara)

@@ -249,13 +249,14 @@ def _counting_sort_dest(slot: np.ndarray, per_cam: np.ndarray, fill: np.ndarray)
     """Destinations of one chunk's pairs (`slot` (p,), camera-major, `per_cam` pairs per
     camera) in the slot-sorted order, stable (camera order within a slot); advances the next
     free position `fill` of every slot. A camera sees a triangle at most once, so its slots are
-    distinct and one fancy-indexed add per camera is a counting sort without any argsort."""
+    distinct and one gather and one scatter per camera are a counting sort without any argsort
+    (the gather written straight into `dest`; `fill[s] += 1` would gather twice)."""
     dest = np.empty(len(slot), dtype=np.int64)
     end = np.cumsum(per_cam)
     for a, e in zip((end - per_cam).tolist(), end.tolist(), strict=True):
         s = slot[a:e]
-        dest[a:e] = fill[s]
-        fill[s] += 1
+        np.take(fill, s, out=dest[a:e])
+        fill[s] = dest[a:e] + 1
     return dest
 
 
@@ -365,7 +366,7 @@ def reduce_chunks(
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
         cam_hist_count[start : start + len(cams)] += cams - per_run(wide, cams)
-        slot = p.tri.astype(np.int64) * (n_bins + 1) + b
+        slot = p.tri.astype(slot_type, copy=False) * slot_type(n_bins + 1) + b
         if 8 * len(slot) >= len(slot_count):  # dense chunk: one pass, no sort
             slot_count += np.bincount(slot, minlength=len(slot_count))
         else:

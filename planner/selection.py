@@ -97,6 +97,7 @@ class _OpenPairs:
         # tri_ptr[t] + off[tri_ptr[t]:end[t]] (uint16 while every run is shorter than 2^16)
         longest = int(np.diff(h.tri_ptr).max(initial=0))
         self.off = _run_offsets(h.tri_ptr, np.uint16 if longest < 2**16 else np.int64)
+        self.pos_type = np.int32 if len(h) < 2**31 else np.int64  # of the positions returned
         self.end = h.tri_ptr[1:].copy()  # (n_tris,)
 
     def shared(
@@ -108,7 +109,7 @@ class _OpenPairs:
         triangle of `tris`) repeated over each triangle's pairs."""
         h, start, end = self.h, self.h.tri_ptr[tris], self.end[tris]
         off = self.off[runs(start, end)]  # the runs read, one per triangle of `tris`
-        idx = np.repeat(start, end - start) + off
+        idx = np.repeat(start.astype(self.pos_type), end - start) + off
         cam = h.cam[idx]
         keep = open_cam[cam]
         n_kept = per_run(keep, end - start)
