@@ -42,14 +42,16 @@ ORBIT_REFERENCE = 89
 
 VARIANTS: dict[str, dict[str, Any]] = {
     # plan variants measured next to the default plan (`--variants`): PlanParams fields
-    "seeded": {"skeleton_overlap": 0.3, "target": 0.99},
-    "spacing-0.25": {"candidate_spacing": 0.25},
-    "max-angle-60": {"max_angle_deg": 60.0},
+    "paper": {"min_views": 0},  # the paper's selection conditions alone
     "target-0.99": {"target": 0.99},
-    "min-views-3": {"min_views": 3},
-    "min-views-3-target-0.99": {"min_views": 3, "target": 0.99},
-    "min-views-3-target-0.995": {"min_views": 3, "target": 0.995},
-    "min-views-3-target-1": {"min_views": 3, "target": 1.0},
+    "target-0.995": {"target": 0.995},
+    "target-1": {"target": 1.0},
+    "seeded": {"skeleton_overlap": 0.1},
+    "seeded-target-0.995": {"skeleton_overlap": 0.1, "target": 0.995},
+    "seeded-paper": {"skeleton_overlap": 0.1, "min_views": 0},
+    "seeded-paper-target-0.99": {"skeleton_overlap": 0.1, "min_views": 0, "target": 0.99},
+    "paper-max-angle-60": {"max_angle_deg": 60.0, "min_views": 0},
+    "spacing-0.25": {"candidate_spacing": 0.25},
     "quality-options": {
         "match_angle_deg": 30.0,
         "oblique_deg": (15.0, 30.0),

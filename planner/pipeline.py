@@ -65,14 +65,15 @@ class PlanParams:
     candidate_spacing: float = 0.05
     new_blocks: bool = True  # start a new image block when the overlap chain cannot go on
     independent_jobs: bool = True  # plan parts > 2x the viewing distance apart as separate jobs
+    # matchable views (departure, README): a triangle also needs this many selected cameras
+    # within 30 deg of its normal; 0: the paper's conditions alone
+    min_views: int = 3
     # Quality options (README, "measured, not on by default"): off = the paper's rules.
     match_angle_deg: float | None = None  # matchability: prefer neighbours within this angle
     oblique_deg: tuple[float, ...] = ()  # tilts tried where fronto-parallel fails, e.g. (15, 30)
     max_pitch_deg: float = 90.0  # candidates may not look up more than this (0: never up)
     count_all: bool = False  # every triangle some candidate sees counts toward the target
     min_gain: float = 0.0  # stop when the last 5 views added less than this share
-    # matchable views: also need this many selected cameras within 30 deg of the normal
-    min_views: int = 0
     views: int | None = None  # orbit: the image count; hoppe2012: at most this many images
     # seeded selection (departure, README): the orbit at this front overlap is selected first,
     # the paper's greedy selection adds what it leaves unreconstructed; None: the paper's rule

@@ -27,12 +27,14 @@ overlap of shared points seen at up to 60 deg does not guarantee it. With `match
 axis is within that angle of their own; only when no such camera has support left does the
 plain overlap rule apply, and only then a new block.
 
-Matchable views (departure, `min_views`, off by default; `pnd-fly plan --min-views 3`): COLMAP
-keeps almost only points seen in >= 3 images (measured: 28 of 33,411 points of an SfM model
-have a track of 2), and SIFT matches views within about 30 deg of a surface's normal best, so a
+Matchable views (departure, `min_views`; the pipeline's default 3, `--min-views 0` the paper's):
+COLMAP keeps almost only points seen in >= 3 images (measured: 28 of 33,411 points of an SfM
+model have a track of 2), and SIFT matches views within about 30 deg of a surface's normal best, so a
 triangle whose conditions 1 or 2 hold with a single near-normal view is not yet reconstructed
 in practice. With `min_views` = k a triangle also needs k selected cameras in its histogram's
 first `close_bins` bins (0-30 deg), or one per non-empty such bin when it has fewer than k.
+Measured by SfM on the seven buildings of bench/bench_quality.py (README): more complete on all
+seven, and the two-building scene's model right in 2 of 2 runs (the paper's: 1 of 3).
 
 Departure from Algorithm 1: when no candidate overlaps the selected set but some still have
 support (a second building, or a part the overlap chain cannot reach), the paper stops; with

@@ -145,14 +145,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.min_views,
         metavar="K",
         help="a triangle also needs K selected views within 30 deg of its normal (or one per "
-        "such histogram bin it has; default %(default)s: the paper's conditions alone)",
+        "such histogram bin it has; default %(default)s; 0: the paper's conditions alone)",
     )
     parser.add_argument(
         "--skeleton",
         type=float,
         default=None,
         metavar="OVERLAP",
-        help="seeded selection: the orbit at this front overlap (e.g. 0.5) first, then the "
+        help="seeded selection: the orbit at this front overlap (e.g. 0.1) first, then the "
         "paper's greedy choice for what it leaves (default off)",
     )
     parser.add_argument(
