@@ -70,9 +70,9 @@ def scene_mesh(name: str, bigben: str | None) -> trimesh.Trimesh:
         return examples.house()
     if name == "eaves":
         sys.path.insert(0, str(Path(__file__).parent))
-        from buildings import eaves
+        from buildings import BUILDINGS
 
-        return eaves()
+        return BUILDINGS["eaves"]()
     if name == "house38k":
         return examples.house().apply_scale(1.82)
     if name == "tower":

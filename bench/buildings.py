@@ -2,8 +2,11 @@
 
 Metres, local frame, z up, ground at z = 0, no floor faces (like a mesh from a DSM), outward
 normals. Besides the two example buildings (`pnd_fly.examples`: the meshes shipped in
-pnd_fly/data/, the same on every machine; the five below are built here with manifold3d
-booleans, whose triangulation can differ between manifold3d versions):
+pnd_fly/data/), the five below are read from bench/meshes/<name>.ply, the files the quality
+suite was measured on, so every machine benchmarks the same triangles. The functions below made
+them with manifold3d booleans, whose triangulation differs between manifold3d versions (4.0:
+the example house came out with 70 faces instead of 98); `python bench/buildings.py` writes
+them again (then the suite's figures are of new meshes):
 
 - `eaves`: a 12 x 14.6 m house, eaves at 6.2 m, ridge at 9.8 m, 0.8 m roof overhangs all round
   (their undersides face down), a dormer and a chimney.
@@ -21,11 +24,16 @@ booleans, whose triangulation can differ between manifold3d versions):
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
+from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from pnd_fly import examples
+from pnd_fly.jsonfile import write_bytes_atomic
+
+MESHES = Path(__file__).resolve().parent / "meshes"
 
 
 def _box(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> trimesh.Trimesh:
@@ -107,12 +115,30 @@ def pair() -> trimesh.Trimesh:
     return _solid(parts)
 
 
-BUILDINGS: dict[str, Callable[[], trimesh.Trimesh]] = {
-    "house": examples.house,
-    "tower": examples.tower,
+BUILT: dict[str, Callable[[], trimesh.Trimesh]] = {
     "eaves": eaves,
     "courtyard": courtyard,
     "lshape": lshape,
     "tall": tall,
     "pair": pair,
 }
+
+
+def _load(name: str) -> trimesh.Trimesh:
+    """The committed mesh of a built benchmark building (as built: no merging or cleaning)."""
+    mesh = trimesh.load(MESHES / f"{name}.ply", process=False)
+    assert isinstance(mesh, trimesh.Trimesh)
+    return mesh
+
+
+BUILDINGS: dict[str, Callable[[], trimesh.Trimesh]] = {
+    "house": examples.house,
+    "tower": examples.tower,
+    **{name: partial(_load, name) for name in BUILT},
+}
+
+
+if __name__ == "__main__":
+    for name, build in BUILT.items():
+        write_bytes_atomic(MESHES / f"{name}.ply", build().export(file_type="ply"))
+        print(f"bench/meshes/{name}.ply")
