@@ -169,8 +169,8 @@ class Histograms:
     def from_reduced(
         cls, reduced: ReducedPairs, centres: np.ndarray, positions: np.ndarray
     ) -> Histograms:
-        """Scatter the reduced chunks into slot order by a counting sort, stable (camera order
-        within a slot), freeing each chunk once written, and index the pairs by camera."""
+        """Scatter the reduced segments into slot order by a counting sort, stable (camera
+        order within a slot), freeing each segment once written, and index the pairs by camera."""
         n_tris, n_cams, n_bins, n_pairs = (
             len(centres),
             len(positions),
@@ -343,8 +343,8 @@ def reduce_chunks(
     """Reduce a stream of camera chunks (first camera, pairs with `cam` counted from it, in
     camera order, as `visibility.iter_visible_pairs` yields them) at once to what the histograms
     keep: the (triangle, bin) slot (bin n_bins beyond the maximum angle) and overlap-grid cell.
-    `Histograms.from_reduced` writes the 9-byte form while it frees these 5 bytes, chunk by
-    chunk (the full pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
+    `Histograms.from_reduced` writes the 9-byte form while it frees these 5 bytes, segment by
+    segment (the full pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
     `PlanningError` (memory guard). `on_chunk(cameras, pairs)` is called per chunk."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
     gx, gy = grid
