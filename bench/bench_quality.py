@@ -46,6 +46,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "target-0.99": {"target": 0.99},
     "target-0.995": {"target": 0.995},
     "target-1": {"target": 1.0},
+    "views-62": {"views": 62},  # at most 0.7x the 89-image orbit's count
     "seeded": {"skeleton_overlap": 0.1},
     "seeded-target-0.995": {"skeleton_overlap": 0.1, "target": 0.995},
     "seeded-paper": {"skeleton_overlap": 0.1, "min_views": 0},
