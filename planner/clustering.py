@@ -8,6 +8,7 @@ bin per pair and CSR indices by camera, by triangle and by (triangle, bin) key.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -24,6 +25,46 @@ def bin_index(angle_rad: np.ndarray, bin_width_rad: float, max_angle_rad: float)
     a = np.asarray(angle_rad)
     b = np.floor(a * a.dtype.type(1.0 / bin_width_rad) + a.dtype.type(1e-6)).astype(np.int8)
     return np.clip(b, 0, n_bins - 1, out=b)
+
+
+def bin_of_cos(cos: np.ndarray, bin_width_rad: float, max_angle_rad: float) -> np.ndarray:
+    """(p,) float32 cosines in [-1, 1] -> (p,) int8 bins, exactly `bin_index` of their float32
+    `np.arccos`, and n_bins where that angle is beyond `max_angle_rad` + 1e-6 (the pairs in no
+    histogram), without an arccos per pair: the bin is a non-increasing step function of the
+    cosine, so it is the number of the step thresholds (`_cos_thresholds`) above the cosine."""
+    b = np.zeros(len(cos), dtype=np.int8)
+    for t in _cos_thresholds(bin_width_rad, max_angle_rad):
+        b += cos < t
+    return b
+
+
+@functools.lru_cache(maxsize=None, typed=True)  # typed: float and np.float64 compare apart
+def _cos_thresholds(bin_width_rad: float, max_angle_rad: float) -> tuple[np.float32, ...]:
+    """For k = 1 .. n_bins, the least float32 cosine whose bin (`bin_of_cos`) is below k,
+    by bisection over the float32 values of [-1, 1] in order, with this numpy's float32
+    `np.arccos`: exact because that is monotone on [-1, 1] (checked on all 2,130,706,434 float32
+    values there, bench_planner.md; `tests/test_scale.py` checks the thresholds' neighbours)."""
+    n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
+
+    def bin_at(key: int) -> int:  # the bin of the key-th float32 from 0 (negative: below 0)
+        bits = np.array([key if key >= 0 else (-key) | 0x80000000], dtype=np.uint32)
+        a = np.arccos(bits.view(np.float32))
+        b = bin_index(a, bin_width_rad, max_angle_rad)
+        b[a > max_angle_rad + 1e-6] = n_bins
+        return int(b[0])
+
+    out = []
+    for k in range(1, n_bins + 1):
+        lo, hi = -0x3F800000, 0x3F800000  # -1.0, 1.0: bin(lo) >= k unless every bin is < k
+        if bin_at(lo) < k:
+            out.append(np.float32(-1.0))
+            continue
+        while hi - lo > 1:  # bin(lo) >= k > bin(hi)
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if bin_at(mid) >= k else (lo, mid)
+        bits = np.array([hi if hi >= 0 else (-hi) | 0x80000000], dtype=np.uint32)
+        out.append(bits.view(np.float32)[0])
+    return tuple(out)
 
 
 def csr(keys: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
@@ -129,7 +170,7 @@ class Histograms:
                     for f in (
                         pairs.cam,
                         pairs.tri,
-                        pairs.angle_rad,
+                        pairs.cos_angle,
                         pairs.u_px,
                         pairs.v_px,
                         pairs.depth_m,
@@ -355,9 +396,8 @@ def reduce_chunks(
     segments = _Segments(slot_type, cell_dtype((gx, gy)))
     n_pairs = n_rays = n_cast = 0
     for start, p in chunks:
-        b = bin_index(p.angle_rad, bin_width_rad, max_angle_rad)
-        wide = p.angle_rad > max_angle_rad + 1e-6
-        b[wide] = n_bins
+        b = bin_of_cos(p.cos_angle, bin_width_rad, max_angle_rad)
+        wide = b == n_bins
         col = np.minimum((p.u_px * np.float32(gx / camera.width_px)).astype(np.int16), gx - 1)
         row = np.minimum((p.v_px * np.float32(gy / camera.height_px)).astype(np.int16), gy - 1)
         cell = np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)

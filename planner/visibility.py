@@ -45,7 +45,9 @@ class Pairs:
 
     cam: np.ndarray  # (p,) int camera index
     tri: np.ndarray  # (p,) int triangle index
-    angle_rad: np.ndarray  # (p,) angle between triangle normal and the ray to the camera
+    # (p,) float32 cosine of the angle between triangle normal and the ray to the camera, in
+    # [-1, 1] (the histograms bin it by cosine thresholds, `clustering.bin_of_cos`: no arccos)
+    cos_angle: np.ndarray
     u_px: np.ndarray  # (p,) image column of the triangle centre
     v_px: np.ndarray  # (p,) image row
     depth_m: np.ndarray  # (p,) depth along the optical axis
@@ -54,6 +56,11 @@ class Pairs:
 
     def __len__(self) -> int:
         return len(self.cam)
+
+    @property
+    def angle_rad(self) -> np.ndarray:
+        """(p,) float32 angle between triangle normal and the ray to the camera."""
+        return np.arccos(self.cos_angle)
 
 
 @dataclass(frozen=True)
@@ -268,12 +275,12 @@ def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -
     cam = np.concatenate(
         [p.cam + np.int32(g) for p, g in zip(parts, range(0, len(C), group), strict=True)]
     )
-    tri, angle, u, v, depth = (
+    tri, cos, u, v, depth = (
         np.concatenate([getattr(p, f) for p in parts])
-        for f in ("tri", "angle_rad", "u_px", "v_px", "depth_m")
+        for f in ("tri", "cos_angle", "u_px", "v_px", "depth_m")
     )
     tested, cast = sum(p.n_tested for p in parts), sum(p.n_cast for p in parts)
-    return Pairs(cam, tri, angle, u, v, depth, n_tested=tested, n_cast=cast)
+    return Pairs(cam, tri, cos, u, v, depth, n_tested=tested, n_cast=cast)
 
 
 def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
@@ -295,7 +302,7 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     return Pairs(
         cam=ci.astype(np.int32),
         tri=ti.astype(np.int32),
-        angle_rad=np.arccos(np.clip(cos, -1.0, 1.0)).astype(np.float32, copy=False),
+        cos_angle=np.clip(cos, -1.0, 1.0).astype(np.float32, copy=False),
         u_px=(fx * x / zz + cx).astype(np.float32, copy=False),
         v_px=(fy * y / zz + cy).astype(np.float32, copy=False),
         depth_m=zz.astype(np.float32, copy=False),
@@ -474,7 +481,7 @@ def visible_pairs(
     return Pairs(
         cam=cat("cam"),
         tri=cat("tri"),
-        angle_rad=cat("angle_rad"),
+        cos_angle=cat("cos_angle"),
         u_px=cat("u_px"),
         v_px=cat("v_px"),
         depth_m=cat("depth_m"),

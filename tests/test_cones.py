@@ -68,7 +68,7 @@ def test_free_cones_skip_rays_and_keep_the_pairs() -> None:
     args = (caster, sub.triangles_center, sub.face_normals, c.positions, c.R_world_from_cam, CAM)
     every = visibility.visible_pairs(*args, max_angle, max_gsd, chunk=32)
     skipped = visibility.visible_pairs(*args, max_angle, max_gsd, chunk=32, free=free)
-    for f in ("cam", "tri", "angle_rad", "u_px", "v_px", "depth_m"):
+    for f in ("cam", "tri", "cos_angle", "u_px", "v_px", "depth_m"):
         np.testing.assert_array_equal(getattr(every, f), getattr(skipped, f))
     assert every.n_tested == skipped.n_tested == every.n_cast > len(every) > 0
     assert skipped.n_cast < 0.8 * skipped.n_tested

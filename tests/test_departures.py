@@ -77,7 +77,7 @@ def _scene(max_angle_deg: float = 40.0):
     pairs = visibility.Pairs(
         cam=np.array(cam_i, dtype=np.int32),
         tri=tri_a,
-        angle_rad=np.array(ang, dtype=np.float32),
+        cos_angle=np.cos(ang).astype(np.float32),
         u_px=(300.0 + 60.0 * tri_a).astype(np.float32),
         v_px=np.full(len(tri_a), 500.0, dtype=np.float32),
         depth_m=np.full(len(tri_a), 20.0, dtype=np.float32),

@@ -139,7 +139,7 @@ def test_histogram_update_removes_the_bin_of_the_chosen_camera():
     pairs = visibility.Pairs(
         cam=np.array([0, 1, 2, 0], dtype=np.int32),
         tri=np.array([0, 0, 0, 1], dtype=np.int32),
-        angle_rad=np.radians([2.0, 5.0, 25.0, 3.0]).astype(np.float32),
+        cos_angle=np.cos(np.radians([2.0, 5.0, 25.0, 3.0])).astype(np.float32),
         u_px=np.full(4, 500.0, dtype=np.float32),
         v_px=np.full(4, 500.0, dtype=np.float32),
         depth_m=np.full(4, 20.0, dtype=np.float32),

@@ -93,7 +93,7 @@ def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
     pairs = visibility.Pairs(
         cam=cam_i.astype(np.int32),
         tri=tri_i.astype(np.int32),
-        angle_rad=rng.uniform(0, np.radians(60), k).astype(np.float32),
+        cos_angle=np.cos(rng.uniform(0, np.radians(60), k)).astype(np.float32),
         u_px=rng.uniform(0, CAM.width_px, k).astype(np.float32),
         v_px=rng.uniform(0, CAM.height_px, k).astype(np.float32),
         depth_m=np.full(k, 20.0, dtype=np.float32),
@@ -104,7 +104,7 @@ def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
     chunks = []
     for start in range(0, n_cams, 8):
         sel = (cam_i >= start) & (cam_i < start + 8)
-        fields = (pairs.cam[sel] - start, *(f[sel] for f in (pairs.tri, pairs.angle_rad)))
+        fields = (pairs.cam[sel] - start, *(f[sel] for f in (pairs.tri, pairs.cos_angle)))
         rest = (pairs.u_px[sel], pairs.v_px[sel], pairs.depth_m[sel])
         chunks.append((start, visibility.Pairs(*fields, *rest)))
     monkeypatch.setattr(clustering, "SEGMENT_PAIRS", 700)  # 2-3 chunks per segment
@@ -119,7 +119,7 @@ def test_threads_do_not_change_the_pairs(scene) -> None:
     two = visibility.visible_pairs(*args, np.radians(60), 0.012, chunk=8, workers=3)
     # chunks of several culling groups (32 cameras), the last one short
     groups = visibility.visible_pairs(*args, np.radians(60), 0.012, chunk=100, workers=2)
-    for f in ("cam", "tri", "angle_rad", "u_px", "v_px", "depth_m"):
+    for f in ("cam", "tri", "cos_angle", "u_px", "v_px", "depth_m"):
         np.testing.assert_array_equal(getattr(one, f), getattr(two, f))
         np.testing.assert_array_equal(getattr(one, f), getattr(groups, f))
     assert one.n_tested == two.n_tested == groups.n_tested >= len(one) > 0
@@ -270,3 +270,28 @@ def test_a_too_fine_mesh_file_is_refused_before_the_repairs(tmp_path, monkeypatc
     with pytest.raises(PlanningError, match="simplify") as err:
         meshmod.load_mesh(path, size_check=plan_size_check(PlanParams()))
     assert str(path) in str(err.value) and err.value.exit_code == 2
+
+
+def test_bins_from_cosine_thresholds_are_the_bins_of_the_arccos() -> None:
+    """`bin_of_cos` gives `bin_index` of the float32 arccos (n_bins beyond the maximum angle)
+    on every float32 within 2,000 values of each threshold and on random cosines (the check
+    over all float32 of [-1, 1] is in bench_planner.md)."""
+    rng = np.random.default_rng(21)
+    for bw_deg, max_deg in ((10.0, 40.0), (10.0, 60.0), (7.5, 40.0), (15.0, 45.0)):
+        bw, mx = np.radians(bw_deg), np.radians(max_deg)
+        n_bins = int(np.ceil(mx / bw - 1e-9))
+        thresholds = np.array(clustering._cos_thresholds(bw, mx), dtype=np.float32)
+        assert len(thresholds) == n_bins and (thresholds > 0).all()
+        bits = thresholds.view(np.uint32)[:, None] + np.arange(-2000, 2001, dtype=np.int64)
+        cos = np.concatenate(
+            [
+                bits.ravel().astype(np.uint32).view(np.float32),
+                rng.uniform(-1, 1, 100_000).astype(np.float32),
+                np.array([-1.0, -0.0, 0.0, 1.0], dtype=np.float32),
+            ]
+        )
+        angle = np.arccos(cos)
+        want = clustering.bin_index(angle, bw, mx)
+        want[angle > mx + 1e-6] = n_bins
+        np.testing.assert_array_equal(clustering.bin_of_cos(cos, bw, mx), want)
+        assert set(np.unique(want)) == set(range(n_bins + 1))

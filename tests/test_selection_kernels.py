@@ -17,7 +17,7 @@ def _random_histograms(rng: np.random.Generator, n_cams: int, n_tris: int, p: fl
     pairs = visibility.Pairs(
         cam=cam_i.astype(np.int32),
         tri=tri_i.astype(np.int32),
-        angle_rad=rng.uniform(0, np.radians(60), k).astype(np.float32),
+        cos_angle=np.cos(rng.uniform(0, np.radians(60), k)).astype(np.float32),
         u_px=rng.uniform(0, 1000, k).astype(np.float32),
         v_px=rng.uniform(0, 750, k).astype(np.float32),
         depth_m=np.full(k, 20.0, dtype=np.float32),

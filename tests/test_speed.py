@@ -75,7 +75,7 @@ def test_the_counting_sort_refuses_a_triangle_listed_twice_by_one_camera() -> No
     cam = load_camera("lx3")
     i = np.array([0, 0, 1], dtype=np.int32)
     f = np.full(3, 100.0, dtype=np.float32)
-    pairs = visibility.Pairs(i, np.array([2, 2, 2], np.int32), f * 0.001, f, f, f)
+    pairs = visibility.Pairs(i, np.array([2, 2, 2], np.int32), f * 0.01, f, f, f)
     centres, positions = np.zeros((3, 3)), np.zeros((2, 3))
     with pytest.raises(ValueError, match="duplicate"):
         clustering.Histograms.build(pairs, centres, positions, cam, np.radians(10), np.radians(40))
