@@ -46,9 +46,13 @@ def _cos_thresholds(bin_width_rad: float, max_angle_rad: float) -> tuple[np.floa
     values there, bench_planner.md; `tests/test_scale.py` checks the thresholds' neighbours)."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
 
-    def bin_at(key: int) -> int:  # the bin of the key-th float32 from 0 (negative: below 0)
-        bits = np.array([key if key >= 0 else (-key) | 0x80000000], dtype=np.uint32)
-        a = np.arccos(bits.view(np.float32))
+    def f32(key: int) -> np.ndarray:  # (1,) the key-th float32 from 0 (negative: below 0)
+        return np.array([key if key >= 0 else (-key) | 0x80000000], dtype=np.uint32).view(
+            np.float32
+        )
+
+    def bin_at(key: int) -> int:
+        a = np.arccos(f32(key))
         b = bin_index(a, bin_width_rad, max_angle_rad)
         b[a > max_angle_rad + 1e-6] = n_bins
         return int(b[0])
@@ -62,8 +66,7 @@ def _cos_thresholds(bin_width_rad: float, max_angle_rad: float) -> tuple[np.floa
         while hi - lo > 1:  # bin(lo) >= k > bin(hi)
             mid = (lo + hi) // 2
             lo, hi = (mid, hi) if bin_at(mid) >= k else (lo, mid)
-        bits = np.array([hi if hi >= 0 else (-hi) | 0x80000000], dtype=np.uint32)
-        out.append(bits.view(np.float32)[0])
+        out.append(f32(hi)[0])
     return tuple(out)
 
 

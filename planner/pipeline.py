@@ -153,9 +153,9 @@ def plan_size_check(params: PlanParams) -> Callable[[np.ndarray], None]:
     )
 
 
-VIS_CHUNK = 32
-"""Cameras per visibility chunk: one culling group of `visibility._chunk_pairs`, so a chunk's
-pairs are never concatenated from groups."""
+VIS_CHUNK = visibility.CULL_GROUP
+"""Cameras per visibility chunk: one culling group, so a chunk's pairs are never concatenated
+from groups."""
 
 # caster, triangle centres, normals, camera, max angle (rad), max GSD (m), free cones
 VisArgs = tuple[RayCaster, np.ndarray, np.ndarray, Camera, float, float, np.ndarray | None]

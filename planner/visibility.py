@@ -261,7 +261,12 @@ def _tested_pairs(
     return ci, sub[flat - ci * m], flat, dense
 
 
-def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = 32) -> Pairs:
+CULL_GROUP = 32
+"""Cameras tested together, with one block culling and one batch of ray casts
+(`_chunk_pairs`); a chunk of at most this many cameras is never concatenated from groups."""
+
+
+def _chunk_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray, group: int = CULL_GROUP) -> Pairs:
     """The visible pairs of one camera chunk (C (c, 3), R (c, 3, 3); `cam` local to the chunk,
     sorted by camera then triangle), with the segments tested and rays cast. The tests run on
     groups of `group` cameras, each with its own block culling (fewer triangles per camera
