@@ -246,7 +246,10 @@ def select_views(
     n_target = target * n_counted
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
 
-    active = h.in_hist()
+    # (triangle, bin) slots whose pairs support nothing any more: a slot's pairs are deactivated
+    # all at once, so no per-pair mask is needed; the slots beyond the maximum angle never count
+    cleared = np.zeros(n_tris * (h.n_bins + 1), dtype=bool)
+    cleared[h.n_bins :: h.n_bins + 1] = True
     support = h.cam_hist_count.astype(np.int64)  # a copy: pairs of each camera in some T_H
     covered = np.zeros(n_tris, dtype=np.int64)
     info = np.zeros((n_tris, 3, 3))
@@ -259,11 +262,12 @@ def select_views(
     match_cos = -2.0 if match_angle_deg is None else float(np.cos(np.radians(match_angle_deg)))
     gx, gy = h.grid
 
-    def deactivate(idx: np.ndarray) -> None:
-        idx = idx[active[idx]]
-        active[idx] = False
-        np.subtract.at(support, cam[idx], 1) if len(idx) < 4096 else support.__isub__(
-            np.bincount(cam[idx], minlength=n_cams)
+    def deactivate(slots: np.ndarray) -> None:  # distinct (triangle, bin) slots
+        slots = slots[~cleared[slots]]
+        cleared[slots] = True
+        cams = cam[ranges(h.slot_ptr, slots)]
+        np.subtract.at(support, cams, 1) if len(cams) < 4096 else support.__isub__(
+            np.bincount(cams, minlength=n_cams)
         )
 
     cells_seen = np.maximum(distinct_per_camera(cam, cell, n_cams, gx * gy), 1)
@@ -307,7 +311,7 @@ def select_views(
         own, t_own, b_own = own_all[in_hist], t_all[in_hist], b_all[in_hist]
         # Histogram update: in every T_H containing c, remove all cameras of c's bin.
         open_ = done[t_own] == 0
-        deactivate(ranges(h.slot_ptr, (t_own * (h.n_bins + 1) + b_own)[open_]))
+        deactivate((t_own * (h.n_bins + 1) + b_own)[open_])
         covered[t_own] |= 1 << b_own
         a0, a1 = _jacobian_rows(h, own, t_own, R, camera)
         info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)
@@ -324,7 +328,7 @@ def select_views(
         done[t_open[cond1]] = 1
         newly = t_open[cond1 | cond2]
         if len(newly):
-            deactivate(ranges(h.tri_ptr, newly))
+            deactivate((newly[:, None] * (h.n_bins + 1) + np.arange(h.n_bins)).ravel())
         support[c] = 0
         n_done += int(np.count_nonzero(reconstructable[newly]))
         # Overlap of every other candidate with c, over the triangle centres both see.

@@ -258,7 +258,7 @@ def _tested_pairs(
     m = len(sub)
     flat, dense = _dense_tests(scene, C, R, sub)
     ci = flat // m
-    return ci, sub[flat - ci * m], flat, dense
+    return ci, np.take(sub, flat - ci * m), flat, dense
 
 
 CULL_GROUP = 32
@@ -300,7 +300,7 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     n_tested = len(ci)
     if not clear.all():
         ci, ti, flat = ci[clear], ti[clear], flat[clear]
-    along, dist2, x, y, zz = (a.ravel()[flat] for a in dense)
+    along, dist2, x, y, zz = (np.take(a, flat) for a in dense)  # flat indices: 1-D gathers
     del dense
     cos = along / np.sqrt(np.maximum(dist2, 1e-12))
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
@@ -320,9 +320,9 @@ def _clear(scene: _Scene, C: np.ndarray, ci: np.ndarray, ti: np.ndarray) -> tupl
     """(p,) bool: the segment from the lifted centre of triangle ti to camera C[ci] is clear,
     and the number of rays cast for it: none for the triangles with free cones."""
     clear = np.ones(len(ci), dtype=bool)
-    cast = None if scene.free is None else np.flatnonzero(~scene.free[ti])
+    cast = None if scene.free is None else np.flatnonzero(~np.take(scene.free, ti))
     if cast is not None:
-        ci, ti = ci[cast], ti[cast]
+        ci, ti = np.take(ci, cast), np.take(ti, cast)
     # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)
