@@ -87,65 +87,50 @@ def _jacobian_rows(
 
 
 class _OpenPairs:
-    """The pairs of the cameras whose overlap may still matter (`open_cam`), by triangle: each
-    triangle's run of pair positions (of `h`, in triangle order) is compacted to the pairs of
-    open cameras whenever it is read (cameras only ever close), so the overlap update reads
-    about the pairs of open cameras instead of every pair of the triangles a chosen camera sees.
+    """The pairs of the cameras whose overlap may still matter (`open_cam`), by triangle: a copy
+    of each triangle's run of (camera, cell) pairs (of `h`, in triangle order), compacted to
+    the pairs of open cameras whenever it is read (cameras only ever close), so the overlap
+    update reads about the pairs of open cameras instead of every pair of the triangles a
+    chosen camera sees, contiguously (3 bytes per pair while the cameras fit 16 bits).
     """
 
     def __init__(self, h: Histograms) -> None:
-        self.h = h
-        # (p,) offsets in the triangle's run; triangle t's open pairs are at positions
-        # tri_ptr[t] + off[tri_ptr[t]:end[t]] (uint16 while every run is shorter than 2^16)
-        longest = int(np.diff(h.tri_ptr).max(initial=0))
-        self.off = _run_offsets(h.tri_ptr, np.uint16 if longest < 2**16 else np.int64)
-        self.pos_type = np.int32 if len(h) < 2**31 else np.int64  # of the positions returned
-        self.end = h.tri_ptr[1:].copy()  # (n_tris,)
+        self.start = h.tri_ptr[:-1]  # (n_tris,) triangle t's open pairs: start[t]:end[t]
+        self.end = h.tri_ptr[1:].copy()
+        self.cam = h.cam.astype(np.uint16 if h.n_cams <= 2**16 else h.cam.dtype)
+        self.cell = h.cell.copy()
 
     def shared(
         self, tris: np.ndarray, open_cam: np.ndarray, values: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Positions (in triangle order, as `ranges(h.tri_ptr, tris)` filtered) of the pairs of
-        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool), their
-        cameras (read here once, not gathered again by the caller), and `values` (one per
-        triangle of `tris`) repeated over each triangle's pairs."""
-        h, start, end = self.h, self.h.tri_ptr[tris], self.end[tris]
-        off = self.off[runs(start, end)]  # the runs read, one per triangle of `tris`
-        idx = np.repeat(start.astype(self.pos_type), end - start) + off
-        cam = h.cam[idx]
+        """The cameras, and the cells of the triangle centres in their images, of the pairs of
+        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool), in
+        triangle order (as `ranges(h.tri_ptr, tris)` filtered), and `values` (one per triangle
+        of `tris`) repeated over each triangle's pairs."""
+        start, end = self.start[tris], self.end[tris]
+        pos = runs(start, end)  # the runs read, one per triangle of `tris`
+        cam, cell = self.cam[pos], self.cell[pos]
         keep = open_cam[cam]
         n_kept = per_run(keep, end - start)
-        idx, cam = idx[keep], cam[keep]
+        cam, cell = cam[keep], cell[keep]
         self.end[tris] = start + n_kept
-        self.off[runs(start, start + n_kept)] = off[keep]
-        return idx, cam, np.repeat(values, n_kept)
-
-
-def _run_offsets(ptr: np.ndarray, dtype: type[np.integer]) -> np.ndarray:
-    """(ptr[-1],) each position's offset in its run ptr[i]:ptr[i + 1], in `dtype` (which
-    holds the longest run): one cumulative sum of unit steps, in `dtype`, that wraps to 0 at
-    the head of every run (no int64 temporary of every pair)."""
-    lengths = np.diff(ptr)
-    heads, lengths = ptr[:-1][lengths > 0], lengths[lengths > 0]
-    step = np.ones(int(ptr[-1]), dtype=dtype)
-    if len(step):
-        step[0] = 0
-        step[heads[1:]] = (1 - lengths[:-1]).astype(dtype)  # modulo 2^bits: back to 0
-        np.cumsum(step, out=step, dtype=dtype)
-    return step
+        kept = runs(start, start + n_kept)
+        self.cam[kept] = cam
+        self.cell[kept] = cell
+        return cam, cell, np.repeat(values, n_kept)
 
 
 def _overlap_with_new(
     h: Histograms,
-    shared: np.ndarray,
     shared_cam: np.ndarray,
+    shared_cell: np.ndarray,
     shared_cell_new: np.ndarray,
     cells_seen: np.ndarray,
     c: int,
     min_shared: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Overlap of the cameras of the pairs `shared` (positions, with their cameras and the
-    cells of their triangle centres in c's image) with the new camera c (module docstring):
+    """Overlap of the cameras of the pairs `shared` (their cameras, the cells of their triangle
+    centres in their images and in c's image) with the new camera c (module docstring):
     (m,) the cameras sharing at least `min_shared` (and one) triangle centres with c, and (m,)
     their overlap; every other camera's is 0. `cells_seen` (n_cams,): cells each camera's
     centres occupy. The distinct-cell table is (m x cells), not (cameras x cells): the pairs
@@ -157,7 +142,7 @@ def _overlap_with_new(
     local[cams] = np.arange(m)
     lc = local[shared_cam]
     n_cells = h.grid[0] * h.grid[1]
-    in_other = distinct_per_camera(lc, h.cell[shared], m + 1, n_cells)[:m] / cells_seen[cams]
+    in_other = distinct_per_camera(lc, shared_cell, m + 1, n_cells)[:m] / cells_seen[cams]
     in_new = distinct_per_camera(lc, shared_cell_new, m + 1, n_cells)[:m]
     return cams, np.minimum(in_other, in_new / cells_seen[c])
 

@@ -3,6 +3,8 @@ index compacted as cameras close, and the overlap of the cameras sharing centres
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from pnd_fly.planner import clustering, selection, visibility
@@ -37,12 +39,28 @@ def test_open_pairs_equal_the_filtered_triangle_runs() -> None:
     for _ in range(40):
         open_cam &= rng.random(h.n_cams) > 0.08  # cameras only close
         tris = rng.choice(h.n_tris, rng.integers(0, 80), replace=False)
-        got, got_cam, got_value = index.shared(tris, open_cam, 3 * tris + 1)
+        got_cam, got_cell, got_value = index.shared(tris, open_cam, 3 * tris + 1)
         plain = clustering.ranges(h.tri_ptr, tris)
-        np.testing.assert_array_equal(got, plain[open_cam[h.cam[plain]]])
-        np.testing.assert_array_equal(got_cam, h.cam[got])
-        np.testing.assert_array_equal(got_value, 3 * h.tri_bin_of(got)[0] + 1)
+        kept = plain[open_cam[h.cam[plain]]]
+        np.testing.assert_array_equal(got_cam, h.cam[kept])
+        np.testing.assert_array_equal(got_cell, h.cell[kept])
+        np.testing.assert_array_equal(got_value, 3 * h.tri_bin_of(kept)[0] + 1)
     assert not open_cam.all()
+    assert index.cam.dtype == np.uint16  # 60 cameras: 16 bits
+
+
+def test_open_pairs_keep_wide_camera_indices() -> None:
+    rng = np.random.default_rng(14)
+    h = _random_histograms(rng, 40, 200, 0.3)
+    h = dataclasses.replace(h, cam=h.cam + np.int32(70_000), n_cams=h.n_cams + 70_000)
+    index = selection._OpenPairs(h)
+    open_cam = np.ones(h.n_cams, dtype=bool)
+    open_cam[70_000:70_020] = False
+    tris = np.arange(0, 200, 3)
+    got_cam, _, _ = index.shared(tris, open_cam, tris)
+    plain = clustering.ranges(h.tri_ptr, tris)
+    np.testing.assert_array_equal(got_cam, h.cam[plain][open_cam[h.cam[plain]]])
+    assert got_cam.min() >= 70_020
 
 
 def _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared):
@@ -73,7 +91,7 @@ def test_overlap_with_new_equals_the_full_table() -> None:
         for min_shared in (0, 1, 20, 60):
             new_cells = cell_in_new[h.tri_bin_of(shared)[0]]
             cams, ov = selection._overlap_with_new(
-                h, shared, h.cam[shared], new_cells, cells_seen, c, min_shared
+                h, h.cam[shared], h.cell[shared], new_cells, cells_seen, c, min_shared
             )
             full = np.zeros(h.n_cams)
             full[cams] = ov
@@ -81,15 +99,3 @@ def test_overlap_with_new_equals_the_full_table() -> None:
                 full, _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared)
             )
             assert (ov > 0).any() or min_shared == 60
-
-
-def test_run_offsets_are_positions_minus_their_run_start() -> None:
-    rng = np.random.default_rng(13)
-    for dtype, longest in ((np.uint16, 2**16 - 1), (np.int64, 70_000)):
-        for _ in range(30):
-            lengths = rng.integers(0, longest + 1, rng.integers(0, 12))
-            lengths[rng.random(len(lengths)) < 0.3] = 0  # empty runs
-            ptr = np.concatenate([[0], np.cumsum(lengths)])
-            got = selection._run_offsets(ptr, dtype)
-            assert got.dtype == dtype
-            np.testing.assert_array_equal(got, np.arange(ptr[-1]) - np.repeat(ptr[:-1], lengths))
