@@ -120,6 +120,29 @@ class _OpenPairs:
         return cam, cell, np.repeat(values, n_kept)
 
 
+class _Support:
+    """Each camera's support, its pairs in the histograms T_H of the triangles (`support`), as
+    the histogram update removes cameras: whole (triangle, bin) slots at a time, so a flag per
+    slot (`cleared`) says which pairs still count, not a mask per pair (a slot cleared once is
+    not read again); the slots beyond the maximum angle never count."""
+
+    def __init__(self, h: Histograms) -> None:
+        self.h = h
+        self.support = h.cam_hist_count.astype(np.int64)  # a copy
+        self.cleared = np.zeros(h.n_tris * (h.n_bins + 1), dtype=bool)
+        self.cleared[h.n_bins :: h.n_bins + 1] = True
+
+    def clear(self, slots: np.ndarray) -> None:
+        """Remove the cameras of the distinct slots `slots` from their histograms."""
+        slots = slots[~self.cleared[slots]]
+        self.cleared[slots] = True
+        cams = self.h.cam[ranges(self.h.slot_ptr, slots)]
+        if len(cams) < 4096:
+            np.subtract.at(self.support, cams, 1)
+        else:
+            self.support -= np.bincount(cams, minlength=self.h.n_cams)
+
+
 def _overlap_with_new(
     h: Histograms,
     shared_cam: np.ndarray,
@@ -231,11 +254,8 @@ def select_views(
     n_target = target * n_counted
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
 
-    # (triangle, bin) slots whose pairs support nothing any more: a slot's pairs are deactivated
-    # all at once, so no per-pair mask is needed; the slots beyond the maximum angle never count
-    cleared = np.zeros(n_tris * (h.n_bins + 1), dtype=bool)
-    cleared[h.n_bins :: h.n_bins + 1] = True
-    support = h.cam_hist_count.astype(np.int64)  # a copy: pairs of each camera in some T_H
+    histograms = _Support(h)
+    support = histograms.support  # updated in place by histograms.clear
     covered = np.zeros(n_tris, dtype=np.int64)
     info = np.zeros((n_tris, 3, 3))
     n_seen = np.zeros(n_tris, dtype=np.int64)
@@ -246,14 +266,6 @@ def select_views(
     axis = R[:, :, 2]
     match_cos = -2.0 if match_angle_deg is None else float(np.cos(np.radians(match_angle_deg)))
     gx, gy = h.grid
-
-    def deactivate(slots: np.ndarray) -> None:  # distinct (triangle, bin) slots
-        slots = slots[~cleared[slots]]
-        cleared[slots] = True
-        cams = cam[ranges(h.slot_ptr, slots)]
-        np.subtract.at(support, cams, 1) if len(cams) < 4096 else support.__isub__(
-            np.bincount(cams, minlength=n_cams)
-        )
 
     cells_seen = np.maximum(distinct_per_camera(cam, cell, n_cams, gx * gy), 1)
     open_pairs = _OpenPairs(h)
@@ -296,7 +308,7 @@ def select_views(
         own, t_own, b_own = own_all[in_hist], t_all[in_hist], b_all[in_hist]
         # Histogram update: in every T_H containing c, remove all cameras of c's bin.
         open_ = done[t_own] == 0
-        deactivate((t_own * (h.n_bins + 1) + b_own)[open_])
+        histograms.clear((t_own * (h.n_bins + 1) + b_own)[open_])
         covered[t_own] |= 1 << b_own
         a0, a1 = _jacobian_rows(h, own, t_own, R, camera)
         info[t_own] += information_sum(a0, a1, np.arange(len(own)), len(own), sigma_px)
@@ -313,7 +325,7 @@ def select_views(
         done[t_open[cond1]] = 1
         newly = t_open[cond1 | cond2]
         if len(newly):
-            deactivate((newly[:, None] * (h.n_bins + 1) + np.arange(h.n_bins)).ravel())
+            histograms.clear((newly[:, None] * (h.n_bins + 1) + np.arange(h.n_bins)).ravel())
         support[c] = 0
         n_done += int(np.count_nonzero(reconstructable[newly]))
         # Overlap of every other candidate with c, over the triangle centres both see.
