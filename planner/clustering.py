@@ -434,13 +434,14 @@ def reduce_chunks(
 
 def per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """(k,) int64 number of True `flags` (p,) (bool) in each of k consecutive runs of `lengths`
-    (k,). Summed from the flags' bytes into int32 where a run may not hold 2^31 (a cast of the
-    flags to int64 would write 8 bytes per flag)."""
+    (k,). Summed from the flags' bytes into the narrowest of uint16 / int32 / int64 that holds
+    the longest run (reduceat casts every flag to it: int64 would write 8 bytes per flag)."""
     flags = np.asarray(flags, dtype=bool)
     out = np.zeros(len(lengths), dtype=np.int64)
     nonempty = np.flatnonzero(lengths > 0)
     if len(nonempty):
         starts = (np.cumsum(lengths) - lengths)[nonempty]
-        acc = np.int32 if int(lengths.max()) < 2**31 else np.int64
+        longest = int(lengths.max())
+        acc = np.uint16 if longest < 2**16 else np.int32 if longest < 2**31 else np.int64
         out[nonempty] = np.add.reduceat(flags.view(np.uint8), starts, dtype=acc)
     return out

@@ -41,6 +41,9 @@ def test_per_run_counts_the_true_flags_of_each_run() -> None:
     assert got.dtype == np.int64
     np.testing.assert_array_equal(got, expected)
     np.testing.assert_array_equal(clustering.per_run(np.ones(300, bool), np.array([300])), [300])
+    long_runs = np.array([2**16 - 1, 2**16, 3])  # the uint16 sums' limit, and past it
+    got = clustering.per_run(np.ones(int(long_runs.sum()), bool), long_runs)
+    np.testing.assert_array_equal(got, long_runs)
 
 
 def test_distinct_cells_per_camera_counts_each_cell_once() -> None:
