@@ -113,7 +113,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="--method orbit: take exactly N images (rings + nadir grid); hoppe2012: at most N",
+        help="--method orbit: take exactly N images (rings + nadir grid); hoppe2012: at most N "
+        "(the first N selections: on a tower add --match-angle 30 to keep them one network)",
     )
     parser.add_argument(
         "--match-angle",
