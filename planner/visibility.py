@@ -206,8 +206,8 @@ def _dense_tests(
     scene: _Scene, C: np.ndarray, R: np.ndarray, sub: np.ndarray
 ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
     """The cheap tests of cameras (C (c, 3), R (c, 3, 3)) against triangles `sub` (m,), dense
-    (c, m) in float32 from BLAS products: flat indices of the pairs that pass, and the
-    (c, m) arrays along-normal distance, squared distance, camera x, y, z."""
+    (c, m) in float32 from BLAS products: (c, m) bool, the pair passes, and the (c, m) arrays
+    along-normal distance, squared distance, camera x, y, z."""
     camera = scene.camera
     T32, N32 = np.take(scene.T32, sub, axis=1), np.take(scene.N32, sub, axis=1)
     C32 = C.astype(np.float32)
@@ -223,42 +223,48 @@ def _dense_tests(
     sq = along * along
     ok &= sq >= (cos_max * cos_max) * dist2  # float64 right side, as numpy promotes it
     del sq
-    x, y, z = (
-        R[:, :, j].astype(np.float32) @ T32
-        - np.einsum("ij,ij->i", R[:, :, j].astype(np.float32), C32)[:, None]
-        for j in range(3)
-    )
+    x, y, z = (_camera_coord(R[:, :, j].astype(np.float32), C32, T32) for j in range(3))
     fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
     half_w, half_h = 0.5 * camera.width_px, 0.5 * camera.height_px
     ok &= z > 0
     ok &= z <= scene.max_depth_m
+    # |f coord + (c0 - half) z| < half z, in two scratch arrays reused for x and y; the term
+    # (c0 - half) z only where the principal point is off the image centre (adding 0 changes
+    # no |value|).
+    lhs, bound, inside = np.empty_like(z), np.empty_like(z), np.empty(z.shape, dtype=bool)
     for coord, f, c0, half in ((x, fx, cx, half_w), (y, fy, cy, half_h)):
-        lhs = f * coord
-        lhs += (c0 - half) * z
+        np.multiply(f, coord, out=lhs)
+        if c0 != half:
+            lhs += (c0 - half) * z
         np.abs(lhs, out=lhs)
-        ok &= lhs < half * z
-    return np.flatnonzero(ok), (along, dist2, x, y, z)
+        np.multiply(half, z, out=bound)
+        ok &= np.less(lhs, bound, out=inside)
+    return ok, (along, dist2, x, y, z)
+
+
+def _camera_coord(Rj: np.ndarray, C32: np.ndarray, T32: np.ndarray) -> np.ndarray:
+    """(c, m) float32 camera coordinate j of the points T32 (3, m): Rj (c, 3) column j of
+    `R_world_from_cam`, C32 (c, 3) the centres; the offset subtracted in place."""
+    out = Rj @ T32
+    out -= np.einsum("ij,ij->i", Rj, C32)[:, None]
+    return out
 
 
 def _tested_pairs(
     scene: _Scene, C: np.ndarray, R: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
-    """The pairs of cameras (C (c, 3), R (c, 3, 3)) and the triangles of their live blocks that
-    pass the cheap tests: camera (local), triangle, flat index in the dense (c, m) arrays and
-    those arrays (along-normal distance, squared distance, camera x, y, z; float32) of
-    `_dense_tests` (camera-major, triangles ascending)."""
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """The triangles `sub` (m,) of the live blocks of cameras (C (c, 3), R (c, 3, 3)), ascending,
+    and `_dense_tests` of them: (c, m) bool, the pair passes the cheap tests, and the (c, m)
+    float32 arrays along-normal distance, squared distance, camera x, y, z."""
     blocks = scene.blocks
     live = np.flatnonzero(
         blocks.candidates(C, R, scene.camera, scene.max_angle_rad, scene.max_depth_m)
     )
     if len(live) == 0:
-        i = np.zeros(0, dtype=np.int64)
-        return i, i, i, ()
+        return np.zeros(0, dtype=np.int64), np.zeros((len(C), 0), dtype=bool), ()
     sub = np.sort(blocks.order[_ranges(blocks.ptr, live)])
-    m = len(sub)
-    flat, dense = _dense_tests(scene, C, R, sub)
-    ci = flat // m
-    return ci, np.take(sub, flat - ci * m), flat, dense
+    ok, dense = _dense_tests(scene, C, R, sub)
+    return sub, ok, dense
 
 
 CULL_GROUP = 32
@@ -293,13 +299,16 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     them, and the fields of the visible pairs, gathered from the dense arrays once the rays
     have removed the occluded pairs."""
     camera = scene.camera
-    ci, ti, flat, dense = _tested_pairs(scene, C, R)
-    if len(ci) == 0:
+    sub, ok, dense = _tested_pairs(scene, C, R)
+    n_tested = int(np.count_nonzero(ok))
+    if n_tested == 0:
         return _empty_pairs()
-    clear, n_cast = _clear(scene, C, ci, ti)
-    n_tested = len(ci)
-    if not clear.all():
-        ci, ti, flat = ci[clear], ti[clear], flat[clear]
+    n_cast = _occlude(scene, C, sub, ok)
+    # The visible pairs, camera-major: indices into the dense (c, m) arrays, found once the rays
+    # have cleared the occluded ones (no per-pair compaction of the tested pairs).
+    flat = np.flatnonzero(ok)
+    ci = flat // len(sub)
+    ti = np.take(sub, flat - ci * len(sub))
     along, dist2, x, y, zz = (np.take(a, flat) for a in dense)  # flat indices: 1-D gathers
     del dense
     cos = along / np.sqrt(np.maximum(dist2, 1e-12))
@@ -316,13 +325,14 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     )
 
 
-def _clear(scene: _Scene, C: np.ndarray, ci: np.ndarray, ti: np.ndarray) -> tuple[np.ndarray, int]:
-    """(p,) bool: the segment from the lifted centre of triangle ti to camera C[ci] is clear,
-    and the number of rays cast for it: none for the triangles with free cones."""
-    clear = np.ones(len(ci), dtype=bool)
-    cast = None if scene.free is None else np.flatnonzero(~np.take(scene.free, ti))
-    if cast is not None:
-        ci, ti = np.take(ci, cast), np.take(ti, cast)
+def _occlude(scene: _Scene, C: np.ndarray, sub: np.ndarray, ok: np.ndarray) -> int:
+    """Clear `ok` (c, m) (the pairs of cameras C (c, 3) and triangles `sub` (m,) that passed the
+    cheap tests) where the segment from the lifted triangle centre to the camera is occluded,
+    and return the number of rays cast: none for the triangles with free cones."""
+    cast = ok if scene.free is None else ok & ~np.take(scene.free, sub)[None, :]
+    flat = np.flatnonzero(cast)
+    ci = flat // len(sub)
+    ti = np.take(sub, flat - ci * len(sub))
     # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)
@@ -331,10 +341,8 @@ def _clear(scene: _Scene, C: np.ndarray, ci: np.ndarray, ti: np.ndarray) -> tupl
     seg_clear = scene.caster.segments_clear32(
         np.take(scene.ray_start32, ti, axis=0), d.astype(np.float32), norm.astype(np.float32)
     )
-    if cast is None:
-        return seg_clear, len(ci)
-    clear[cast] = seg_clear
-    return clear, len(cast)
+    ok.reshape(-1)[flat[~seg_clear]] = False  # ok is C-contiguous: reshape is a view
+    return len(flat)
 
 
 def _ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
