@@ -327,18 +327,18 @@ class _Segments:
         self.n = 0
         self.cams: list[tuple[int, np.ndarray]] = []  # the open segment's chunks
 
-    def add(self, start: int, cams: np.ndarray, slot: np.ndarray, cell: np.ndarray) -> None:
-        """A chunk from camera `start`: pairs per camera (cameras after its last camera with a
-        pair get 0), slots and cells (p,)."""
-        k = len(slot)
+    def reserve(self, start: int, cams: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Room for a chunk of k pairs from camera `start` with `cams` pairs per camera
+        (cameras after its last camera with a pair get 0): its (k,) slot and cell views into the
+        open segment's buffers, for the caller to write (no copy of the chunk later)."""
         if self.buffers is None or self.n + k > len(self.buffers[0]):
             self.close()
             size = max(SEGMENT_PAIRS, k)
             self.buffers = (np.empty(size, self.types[0]), np.empty(size, self.types[1]))
-        self.buffers[0][self.n : self.n + k] = slot
-        self.buffers[1][self.n : self.n + k] = cell
+        views = self.buffers[0][self.n : self.n + k], self.buffers[1][self.n : self.n + k]
         self.n += k
         self.cams.append((start, cams))
+        return views
 
     def close(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
         """Close the open segment; the parts so far."""
@@ -403,19 +403,22 @@ def reduce_chunks(
         wide = b == n_bins
         col = np.minimum((p.u_px * np.float32(gx / camera.width_px)).astype(np.int16), gx - 1)
         row = np.minimum((p.v_px * np.float32(gy / camera.height_px)).astype(np.int16), gy - 1)
-        cell = np.clip(col, 0, None) + np.int16(gx) * np.clip(row, 0, None)
         # pairs per camera of the chunk (p.cam is sorted): as bincount, without a pass over p
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
         cam_hist_count[start : start + len(cams)] += cams - per_run(wide, cams)
-        slot = p.tri.astype(slot_type, copy=False) * slot_type(n_bins + 1) + b
+        slot, cell = segments.reserve(start, cams, len(p))
+        np.add(
+            np.clip(col, 0, None), np.int16(gx) * np.clip(row, 0, None), out=cell, casting="unsafe"
+        )
+        np.multiply(p.tri, slot_type(n_bins + 1), out=slot, casting="unsafe")
+        slot += b
         if 8 * len(slot) >= len(slot_count):  # dense chunk: one pass, no sort
             slot_count += np.bincount(slot, minlength=len(slot_count))
         else:
             uniq, cnt = np.unique(slot, return_counts=True)
             slot_count[uniq] += cnt
-        segments.add(start, cams, slot, cell)
         n_pairs += len(p)
         n_rays += p.n_tested
         n_cast += p.n_cast
