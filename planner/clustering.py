@@ -401,17 +401,16 @@ def reduce_chunks(
     for start, p in chunks:
         b = bin_of_cos(p.cos_angle, bin_width_rad, max_angle_rad)
         wide = b == n_bins
-        col = np.minimum((p.u_px * np.float32(gx / camera.width_px)).astype(np.int16), gx - 1)
-        row = np.minimum((p.v_px * np.float32(gy / camera.height_px)).astype(np.int16), gy - 1)
+        col = _grid_index(p.u_px, gx, camera.width_px)
+        row = _grid_index(p.v_px, gy, camera.height_px)
         # pairs per camera of the chunk (p.cam is sorted): as bincount, without a pass over p
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
         cam_hist_count[start : start + len(cams)] += cams - per_run(wide, cams)
         slot, cell = segments.reserve(start, cams, len(p))
-        np.add(
-            np.clip(col, 0, None), np.int16(gx) * np.clip(row, 0, None), out=cell, casting="unsafe"
-        )
+        row *= np.int16(gx)
+        np.add(col, row, out=cell, casting="unsafe")
         np.multiply(p.tri, slot_type(n_bins + 1), out=slot, casting="unsafe")
         slot += b
         if 8 * len(slot) >= len(slot_count):  # dense chunk: one pass, no sort
@@ -433,6 +432,15 @@ def reduce_chunks(
     return ReducedPairs(
         segments.close(), slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
     )
+
+
+def _grid_index(px: np.ndarray, cells: int, size: float) -> np.ndarray:
+    """(p,) int16 overlap-grid column (or row) of the image coordinates `px` (p,) float32 across
+    an image `size` px wide of `cells` cells: int(px * float32(cells / size)) clipped to
+    [0, cells - 1], in place in one array."""
+    index = (px * np.float32(cells / size)).astype(np.int16)
+    np.minimum(index, cells - 1, out=index)
+    return np.maximum(index, 0, out=index)
 
 
 def per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:

@@ -311,15 +311,21 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     ti = np.take(sub, flat - ci * len(sub))
     along, dist2, x, y, zz = (np.take(a, flat) for a in dense)  # flat indices: 1-D gathers
     del dense
-    cos = along / np.sqrt(np.maximum(dist2, 1e-12))
-    fx, fy, cx, cy = camera.fx_px, camera.fy_px, camera.cx_px, camera.cy_px
+    # The fields in place in the gathered (float32) arrays: along / sqrt(max(dist2, 1e-12))
+    # clipped to [-1, 1], f x / z + c0, f y / z + c0, z (no temporaries).
+    np.sqrt(np.maximum(dist2, 1e-12, out=dist2), out=dist2)
+    cos = np.clip(np.divide(along, dist2, out=along), -1.0, 1.0, out=along)
+    for coord, f, c0 in ((x, camera.fx_px, camera.cx_px), (y, camera.fy_px, camera.cy_px)):
+        coord *= f
+        coord /= zz
+        coord += c0
     return Pairs(
         cam=ci.astype(np.int32),
         tri=ti.astype(np.int32),
-        cos_angle=np.clip(cos, -1.0, 1.0).astype(np.float32, copy=False),
-        u_px=(fx * x / zz + cx).astype(np.float32, copy=False),
-        v_px=(fy * y / zz + cy).astype(np.float32, copy=False),
-        depth_m=zz.astype(np.float32, copy=False),
+        cos_angle=cos,
+        u_px=x,
+        v_px=y,
+        depth_m=zz,
         n_tested=n_tested,
         n_cast=n_cast,
     )
