@@ -342,10 +342,13 @@ def _occlude(scene: _Scene, C: np.ndarray, sub: np.ndarray, ok: np.ndarray) -> i
     # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)
-    norm = np.sqrt(np.einsum("ij,ij->i", d, d))
-    d /= np.where(norm > 0, norm, 1.0)[:, None]
+    norm = np.einsum("ij,ij->i", d, d)
+    np.sqrt(norm, out=norm)
+    # Unit directions: divided in float64, written as float32 in the same pass.
+    unit = np.empty(d.shape, dtype=np.float32)
+    np.divide(d, (norm if norm.all() else np.where(norm > 0, norm, 1.0))[:, None], out=unit)
     seg_clear = scene.caster.segments_clear32(
-        np.take(scene.ray_start32, ti, axis=0), d.astype(np.float32), norm.astype(np.float32)
+        np.take(scene.ray_start32, ti, axis=0), unit, norm.astype(np.float32)
     )
     ok.reshape(-1)[flat[~seg_clear]] = False  # ok is C-contiguous: reshape is a view
     return len(flat)
