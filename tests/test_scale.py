@@ -113,6 +113,30 @@ def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
         np.testing.assert_array_equal(getattr(streamed, f), getattr(whole, f))
 
 
+def test_visible_pairs_of_an_off_centre_principal_point(scene) -> None:
+    """The frustum test follows the principal point (its term is skipped when it is centred):
+    the pairs project inside the image, up to its edge, and the pairs both cameras see move by
+    the shift."""
+    caster, centres, normals, positions, R, _ = scene[2]
+    shifted = replace(CAM, cx_px=CAM.cx_px + 400.0, cy_px=CAM.cy_px - 300.0)
+    geometry = (np.radians(60), 0.012)
+    p = visibility.visible_pairs(caster, centres, normals, positions, R, shifted, *geometry)
+    centred = visibility.visible_pairs(*scene[2], *geometry)
+    assert len(p) > 1000 and len(p) != len(centred)
+    for coord, size in ((p.u_px, CAM.width_px), (p.v_px, CAM.height_px)):
+        assert 0 <= coord.min() and coord.max() <= size
+    assert p.u_px.max() > 0.98 * CAM.width_px > centred.u_px.max() + 150  # cut at the edge
+    key, key0 = (
+        p.cam.astype(np.int64) << 32 | p.tri,
+        centred.cam.astype(np.int64) << 32 | centred.tri,
+    )
+    both, i, i0 = np.intersect1d(key, key0, return_indices=True)
+    assert len(both) > 0.3 * len(p)
+    np.testing.assert_allclose(p.u_px[i] - centred.u_px[i0], 400.0, atol=0.01)
+    np.testing.assert_allclose(p.v_px[i] - centred.v_px[i0], -300.0, atol=0.01)
+    np.testing.assert_array_equal(p.depth_m[i], centred.depth_m[i0])
+
+
 def test_threads_do_not_change_the_pairs(scene) -> None:
     _, _, args = scene
     one = visibility.visible_pairs(*args, np.radians(60), 0.012, chunk=8, workers=1)
