@@ -350,7 +350,7 @@ def _occlude(scene: _Scene, C: np.ndarray, sub: np.ndarray, ok: np.ndarray) -> i
     seg_clear = scene.caster.segments_clear32(
         np.take(scene.ray_start32, ti, axis=0), unit, norm.astype(np.float32)
     )
-    ok.reshape(-1)[flat[~seg_clear]] = False  # ok is C-contiguous: reshape is a view
+    np.put(ok, flat[~seg_clear], False)  # flat indices, in place whatever the layout
     return len(flat)
 
 
