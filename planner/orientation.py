@@ -50,3 +50,25 @@ def look_at(positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """(k, 3) camera centres and (k, 3) targets (local) -> (k, 3, 3) zero-roll R_world_from_cam."""
     yaw, pitch = yaw_pitch_from_look(np.asarray(targets) - np.asarray(positions))
     return R_world_from_cam_from_yaw_pitch(yaw, pitch)
+
+
+def pitch_for_near_ground(
+    pitch_rad: np.ndarray,
+    height_m: np.ndarray,
+    top_half_fov_rad: float,
+    max_ground_m: float,
+    min_pitch_rad: float,
+) -> np.ndarray:
+    """(k,) gimbal pitch (rad) at which the image's top edge meets the ground at most
+    `max_ground_m` (horizontal) from the camera, `height_m` (k,) above it. Views whose top edge
+    already meets it nearer, or looks at or above the horizon (a view looking across, the sky
+    beyond), keep their pitch; none goes below `min_pitch_rad` (the gimbal's limit).
+    `top_half_fov_rad`: angle between the optical axis and the ray through the image's top edge
+    (atan(cy / fy))."""
+    pitch = np.asarray(pitch_rad, dtype=float)
+    h = np.asarray(height_m, dtype=float)
+    top = -pitch - top_half_fov_rad  # depression of the top edge ray
+    reach = np.divide(h, np.tan(top), out=np.full_like(h, np.inf), where=top > 0)
+    far = (top > 0) & (h > 0) & (reach > max_ground_m)
+    need = -(np.arctan2(h, max_ground_m) + top_half_fov_rad)
+    return np.where(far, np.maximum(need, min_pitch_rad), pitch)

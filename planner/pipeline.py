@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import math
 import resource
 import time
 from collections.abc import Callable, Iterator
@@ -28,7 +29,11 @@ from pnd_fly.planner import candidates as cand
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.orbit import plan_orbit_layout
-from pnd_fly.planner.orientation import yaw_pitch_from_R
+from pnd_fly.planner.orientation import (
+    R_world_from_cam_from_yaw_pitch,
+    pitch_for_near_ground,
+    yaw_pitch_from_R,
+)
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.viewpoints import Viewpoint
 
@@ -78,6 +83,11 @@ class PlanParams:
     # seeded selection (departure, README): the orbit at this front overlap is selected first,
     # the paper's greedy selection adds what it leaves unreconstructed; None: the paper's rule
     skeleton_overlap: float | None = None
+    # near ground (departure, README, off by default): a selected view whose image's top edge
+    # would meet the ground farther than this (m, horizontal) is pitched down until it meets
+    # it there (the far ground, seen from few directions, is the least accurate part of the
+    # model); None: the candidates' pitch
+    far_ground_m: float | None = None
 
     def validate(self) -> None:
         checks = [
@@ -109,6 +119,7 @@ class PlanParams:
                 self.match_angle_deg is None or 0 < self.match_angle_deg < 180,
                 "match angle must be in (0, 180) deg",
             ),
+            (self.far_ground_m is None or self.far_ground_m > 0, "far ground must be > 0 m"),
         ]
         for ok, message in checks:
             if not ok:
@@ -401,6 +412,8 @@ def _plan_hoppe(
         del reduced
     with timer.stage("selection"):
         sel = _select(h, c, camera, params, n_fixed, progress)
+    if params.far_ground_m is not None:
+        c = _near_ground(c, sel.selected, camera, ground_z, params.far_ground_m)
     vps = _viewpoints(c, sel.selected, h.cam_hist_count)
     counts = {
         "faces_in": len(mesh.faces),
@@ -478,6 +491,25 @@ def _select(
         preselected=np.arange(len(c) - n_fixed, len(c)),
         progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
     )
+
+
+def _near_ground(
+    c: cand.Candidates, k: np.ndarray, camera: Camera, ground_z: float, far_ground_m: float
+) -> cand.Candidates:
+    """`c` with the selected candidates `k` pitched down so that their image's top edge meets
+    the ground within `far_ground_m` (`orientation.pitch_for_near_ground`); yaw and position
+    unchanged."""
+    pitch = c.pitch_rad.copy()
+    pitch[k] = pitch_for_near_ground(
+        c.pitch_rad[k],
+        c.positions[k, 2] - ground_z,
+        math.atan2(camera.cy_px, camera.fy_px),
+        far_ground_m,
+        math.radians(camera.gimbal_pitch_min_deg),
+    )
+    R = c.R_world_from_cam.copy()
+    R[k] = R_world_from_cam_from_yaw_pitch(c.yaw_rad[k], pitch[k])
+    return dataclasses.replace(c, pitch_rad=pitch, R_world_from_cam=R)
 
 
 def _viewpoints(c: cand.Candidates, k: np.ndarray, support0: np.ndarray) -> list[Viewpoint]:

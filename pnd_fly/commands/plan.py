@@ -116,6 +116,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="--method orbit: take exactly N images (rings + nadir grid); hoppe2012: at most N "
         "(the first N selections: on a tower add --match-angle 30 to keep them one network)",
     )
+    _add_quality_arguments(parser)
+    parser.add_argument(
+        "--single-block",
+        action="store_true",
+        help="stop when the overlap chain breaks instead of starting a new image block (paper)",
+    )
+    parser.add_argument(
+        "--georef", default=None, help="georef JSON (default: the example georef, Graz)"
+    )
+    parser.add_argument("--no-path", action="store_true", help="write viewpoints.json only")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    mission_args.add_arguments(parser)
+
+
+def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
+    """The departures measured against a pilot's orbit (README, "Quality options")."""
+    from pnd_fly.planner.pipeline import PlanParams
+
+    d = PlanParams()
     parser.add_argument(
         "--match-angle",
         type=float,
@@ -157,16 +176,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "paper's greedy choice for what it leaves (default off)",
     )
     parser.add_argument(
-        "--single-block",
-        action="store_true",
-        help="stop when the overlap chain breaks instead of starting a new image block (paper)",
+        "--far-ground",
+        type=float,
+        default=None,
+        metavar="M",
+        help="pitch views down until the image's top edge meets the ground within M m "
+        "(horizontal; e.g. 25: the far ground is the least accurate part of a model; default off)",
     )
-    parser.add_argument(
-        "--georef", default=None, help="georef JSON (default: the example georef, Graz)"
-    )
-    parser.add_argument("--no-path", action="store_true", help="write viewpoints.json only")
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    mission_args.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -199,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
         min_gain=args.min_gain,
         min_views=args.min_views,
         skeleton_overlap=args.skeleton,
+        far_ground_m=args.far_ground,
     )
     if args.oblique:
         params = replace(params, oblique_deg=(15.0, 30.0), max_pitch_deg=0.0)

@@ -1,0 +1,67 @@
+"""Near ground (`PlanParams.far_ground_m`, `pnd-fly plan --far-ground`): selected views are
+pitched down until the image's top edge meets the ground within the distance."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+
+from pnd_fly.errors import InputError
+from pnd_fly.planner import mesh as meshmod
+from pnd_fly.planner.camera import load_camera
+from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, pitch_for_near_ground
+from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
+
+HALF = math.radians(29.4)
+
+
+def _reach(pitch: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Horizontal distance at which the image's top edge meets the ground (inf: above)."""
+    top = -pitch - HALF
+    return np.where(top > 0, h / np.tan(np.maximum(top, 1e-12)), np.inf)
+
+
+def test_only_views_seeing_far_ground_are_pitched_down_to_the_distance():
+    pitch = np.radians([-50.0, -80.0, -10.0, -45.0])
+    h = np.array([20.0, 20.0, 20.0, 20.0])
+    out = pitch_for_near_ground(pitch, h, HALF, 25.0, math.radians(-90.0))
+    assert _reach(pitch[:1], h[:1])[0] > 25.0  # it did see the ground farther away
+    assert _reach(out[:1], h[:1])[0] == pytest.approx(25.0)
+    assert out[1] == pitch[1]  # its top edge meets the ground at 16 m already
+    assert out[2] == pitch[2]  # looking across: the sky beyond, no far ground
+    assert out[3] < pitch[3]
+    # never below the gimbal's limit
+    tight = pitch_for_near_ground(pitch, h, HALF, 1.0, math.radians(-90.0))
+    assert tight[0] == pytest.approx(math.radians(-90.0)) and tight.min() >= math.radians(-90.0)
+
+
+def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
+    box = trimesh.creation.box(extents=(6, 4, 4))
+    box.apply_translation((0, 0, 2))
+    box.update_faces(~(box.face_normals[:, 2] < -0.99))
+    m, _ = meshmod.validate_mesh(box)
+    cam = load_camera("lx3")
+    base = PlanParams(gsd_m=0.012)
+    plain, _ = plan_viewpoints(m, cam, base)
+    near, _ = plan_viewpoints(m, cam, replace(base, far_ground_m=12.0))
+    pos = np.array([v.position_local_m for v in near])
+    assert np.allclose(pos, [v.position_local_m for v in plain])
+    assert [v.yaw_deg for v in near] == pytest.approx([v.yaw_deg for v in plain])
+    p0 = np.radians([v.gimbal_pitch_deg for v in plain])
+    p1 = np.radians([v.gimbal_pitch_deg for v in near])
+    assert (p1 <= p0 + 1e-12).all() and (p1 < p0 - 1e-6).any()
+    top_half = math.atan2(cam.cy_px, cam.fy_px)
+    top = -p1 - top_half
+    reach = np.where(top > 0, pos[:, 2] / np.tan(np.maximum(top, 1e-12)), np.inf)
+    at_limit = np.isclose(p1, math.radians(cam.gimbal_pitch_min_deg))
+    assert ((top <= 0) | (reach <= 12.0 + 1e-6) | at_limit).all()
+    R = np.array([v.R_world_from_cam for v in near])
+    assert np.allclose(
+        R_world_from_cam_from_yaw_pitch(np.radians([v.yaw_deg for v in near]), p1), R
+    )
+    with pytest.raises(InputError, match="far ground"):
+        PlanParams(far_ground_m=0.0).validate()
