@@ -6,6 +6,14 @@ import numpy as np
 import trimesh
 
 
+def small_building() -> trimesh.Trimesh:
+    """A 6 x 4 x 4 m box standing on z = 0, no floor (like a DSM mesh)."""
+    box = trimesh.creation.box(extents=(6, 4, 4))
+    box.apply_translation((0, 0, 2))
+    box.update_faces(~(box.face_normals[:, 2] < -0.99))
+    return box
+
+
 def gabled_house(
     length: float = 8.0, width: float = 6.0, eave: float = 4.0, ridge: float = 6.0
 ) -> trimesh.Trimesh:

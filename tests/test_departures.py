@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scenes import small_building
 
 from pnd_fly.planner import candidates, clustering, visibility
 from pnd_fly.planner import mesh as meshmod
@@ -13,13 +14,6 @@ from pnd_fly.planner.camera import Camera, load_camera
 from pnd_fly.planner.orientation import look_at
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.selection import select_views
-
-
-def _building() -> trimesh.Trimesh:
-    box = trimesh.creation.box(extents=(6, 4, 4))
-    box.apply_translation((0, 0, 2))
-    box.update_faces(~(box.face_normals[:, 2] < -0.99))
-    return box
 
 
 def test_tilted_up_keeps_azimuth_and_adds_elevation() -> None:
@@ -32,7 +26,7 @@ def test_tilted_up_keeps_azimuth_and_adds_elevation() -> None:
 
 
 def test_oblique_candidates_for_walls_near_the_ground() -> None:
-    m, _ = meshmod.validate_mesh(_building())
+    m, _ = meshmod.validate_mesh(small_building())
     sub, _ = meshmod.subdivide(m, 0.8)
     cam = load_camera("lx3")
     caster = RayCaster(m)

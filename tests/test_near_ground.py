@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import trimesh
+from scenes import small_building
 
 from pnd_fly.errors import InputError
 from pnd_fly.planner import mesh as meshmod
@@ -19,9 +19,10 @@ from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
 HALF = math.radians(29.4)
 
 
-def _reach(pitch: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """Horizontal distance at which the image's top edge meets the ground (inf: above)."""
-    top = -pitch - HALF
+def _reach(pitch: np.ndarray, h: np.ndarray, top_half: float = HALF) -> np.ndarray:
+    """Horizontal distance at which the image's top edge (`top_half` above the optical axis)
+    meets the ground, `h` below the camera (inf: at or above the horizon)."""
+    top = -pitch - top_half
     return np.where(top > 0, h / np.tan(np.maximum(top, 1e-12)), np.inf)
 
 
@@ -40,10 +41,7 @@ def test_only_views_seeing_far_ground_are_pitched_down_to_the_distance():
 
 
 def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
-    box = trimesh.creation.box(extents=(6, 4, 4))
-    box.apply_translation((0, 0, 2))
-    box.update_faces(~(box.face_normals[:, 2] < -0.99))
-    m, _ = meshmod.validate_mesh(box)
+    m, _ = meshmod.validate_mesh(small_building())
     cam = load_camera("lx3")
     base = PlanParams(gsd_m=0.012)
     plain, _ = plan_viewpoints(m, cam, base)
@@ -54,11 +52,9 @@ def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
     p0 = np.radians([v.gimbal_pitch_deg for v in plain])
     p1 = np.radians([v.gimbal_pitch_deg for v in near])
     assert (p1 <= p0 + 1e-12).all() and (p1 < p0 - 1e-6).any()
-    top_half = math.atan2(cam.cy_px, cam.fy_px)
-    top = -p1 - top_half
-    reach = np.where(top > 0, pos[:, 2] / np.tan(np.maximum(top, 1e-12)), np.inf)
+    reach = _reach(p1, pos[:, 2], math.atan2(cam.cy_px, cam.fy_px))  # the ground is at z = 0
     at_limit = np.isclose(p1, math.radians(cam.gimbal_pitch_min_deg))
-    assert ((top <= 0) | (reach <= 12.0 + 1e-6) | at_limit).all()
+    assert (np.isinf(reach) | (reach <= 12.0 + 1e-6) | at_limit).all()  # inf: looks across
     R = np.array([v.R_world_from_cam for v in near])
     assert np.allclose(
         R_world_from_cam_from_yaw_pitch(np.radians([v.yaw_deg for v in near]), p1), R

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from scenes import small_building
 
 from pnd_fly.actions.plan import plan_to_dir
 from pnd_fly.errors import MeshError
@@ -26,14 +27,6 @@ from pnd_fly.planner.pipeline import PlanParams
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.selection import select_views
 from pnd_fly.planner.viewpoints import ViewpointSet
-
-
-def small_building() -> trimesh.Trimesh:
-    box = trimesh.creation.box(extents=(6, 4, 4))
-    box.apply_translation((0, 0, 2))
-    keep = ~(box.face_normals[:, 2] < -0.99)  # no floor, like a DSM mesh
-    box.update_faces(keep)
-    return box
 
 
 def test_distance_from_gsd_matches_paper():
