@@ -6,14 +6,19 @@ within the maximum angle of Tn and within reach. Every such segment lies inside 
 with apex Tc, axis Tn and that half-angle, at heights (Tn . (p - Tc)) of at least `lift_m`,
 within the reach of Tc. When no face of the mesh meets that region, no segment from T can be
 occluded, so its pairs are clear without asking Embree (the answer is the same: a face the ray
-cannot reach is not hit). `free_cones` decides this exactly up to its margins (the cone is
-widened by `MARGIN_RAD`, its lower cap lowered to half the lift), so it errs only towards
+cannot reach is not hit). When faces meet it, the narrower cone below the least angle at which
+they do is still free: the segment to a camera within that angle of Tn lies in it (projected
+from Tc, the segment is the radius of the disk below towards the camera). `free_angles` gives
+each triangle that free angle, exactly up to its margins (the cone is widened, the free angle
+narrowed by `MARGIN_RAD`, the lower cap lowered to half the lift), so it errs only towards
 casting a ray.
 
 The exact test of a face G against K(T): clip G to the half-space above the cap, project it
 from the apex onto the plane at unit height along Tn (a central projection maps segments to
 segments), where K becomes the disk of radius tan(angle): G meets K when the axis meets the
-clipped G, or one of the clipped polygon's edges comes within that radius of the centre.
+clipped G, or one of the clipped polygon's edges comes within that radius of the centre; the
+least angle at which G meets the cone is the arctangent of that polygon's distance from the
+centre.
 Frames: local metres, like the mesh.
 """
 
@@ -26,22 +31,26 @@ PATCH_M = 2.0  # triangles of one face are grouped in cells of this size for the
 CHUNK = 1 << 16  # exact (triangle, face) tests per vectorised batch
 
 
-def _segment_near(qa: np.ndarray, qb: np.ndarray, r2: float) -> np.ndarray:
-    """(k,) bool: the 2-D segments qa -> qb ((2, k) each) pass within sqrt(r2) of the origin."""
+def _segment_dist2(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """(k,) squared distance of the 2-D segments qa -> qb ((2, k) each) from the origin."""
     e = qb - qa
     ee = e[0] * e[0] + e[1] * e[1]
     with np.errstate(invalid="ignore", divide="ignore"):
         s = np.where(ee > 0, -(qa[0] * e[0] + qa[1] * e[1]) / ee, 0.0)
     s = np.clip(s, 0.0, 1.0)
     px, py = qa[0] + s * e[0], qa[1] + s * e[1]
-    return px * px + py * py <= r2
+    return px * px + py * py
 
 
-def cone_meets_triangle(
-    apex: np.ndarray, axis: np.ndarray, tri: np.ndarray, tan_half: float, cap_m: float
+def cone_entry_tan2(
+    apex: np.ndarray, axis: np.ndarray, tri: np.ndarray, cap_m: float
 ) -> np.ndarray:
-    """(k,) bool: triangle `tri` (k, 3, 3) meets the cone with apex (k, 3), unit axis (k, 3) and
-    half-angle atan(`tan_half`), above height `cap_m` along the axis (m)."""
+    """(k,) squared tangent of the least half-angle at which the cone with apex (k, 3) and unit axis
+    (k, 3), above height `cap_m` along the axis (m), meets triangle `tri` (k, 3, 3): 0 where the
+    axis meets the part above the cap, inf where no part is above it. The part above the cap,
+    projected from the apex onto the plane at unit height, is a convex polygon; the cone of
+    half-angle atan(r) is the disk of radius r there, so the least r is 0 when the polygon holds
+    the origin and otherwise the distance from the origin of its nearest edge."""
     axis = np.asarray(axis, dtype=float)
     helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     u = np.cross(axis, helper)
@@ -58,7 +67,7 @@ def cone_meets_triangle(
         z_axis = (d[1] * z[0] + d[2] * z[1] + d[0] * z[2]) / area  # barycentric height
     hit = inside & (area != 0) & (z_axis >= cap_m)
     hit |= inside & (area == 0) & above.any(axis=0)  # degenerate: conservative
-    r2 = tan_half * tan_half
+    r2 = np.full(len(apex), np.inf)
     cut = []  # points where the edges cross the cap, for the cap's own edge
     for i in range(3):
         j = (i + 1) % 3
@@ -75,14 +84,24 @@ def cone_meets_triangle(
             px, py = x[i] + t * (x[j] - x[i]), y[i] + t * (y[j] - y[i])
             pz = np.maximum(za + t * (zb - za), cap_m)
             pts.append(np.stack([px / pz, py / pz]))
-        hit |= live & _segment_near(pts[0], pts[1], r2)
+        np.minimum(r2, np.where(live, _segment_dist2(pts[0], pts[1]), np.inf), out=r2)
         cut.append((crosses, np.where(above[i], pts[1], pts[0])))
     # The cap's edge joins the two crossing points (exactly two edges cross when any does).
     (c0, p0), (c1, p1), (c2, p2) = cut
     a = np.where(c0, p0, p1)
     b = np.where(c0 & c1, p1, p2)
-    hit |= (c0.astype(int) + c1 + c2 == 2) & _segment_near(a, b, r2)
-    return hit
+    cap_edge = c0.astype(int) + c1 + c2 == 2
+    np.minimum(r2, np.where(cap_edge, _segment_dist2(a, b), np.inf), out=r2)
+    r2[hit] = 0.0
+    return r2
+
+
+def cone_meets_triangle(
+    apex: np.ndarray, axis: np.ndarray, tri: np.ndarray, tan_half: float, cap_m: float
+) -> np.ndarray:
+    """(k,) bool: triangle `tri` (k, 3, 3) meets the cone with apex (k, 3), unit axis (k, 3) and
+    half-angle atan(`tan_half`), above height `cap_m` along the axis (m)."""
+    return cone_entry_tan2(apex, axis, tri, cap_m) <= tan_half * tan_half
 
 
 def _patches(centres: np.ndarray, source: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -126,7 +145,9 @@ def _candidate_faces(
     rel = fc[gi] - pc[pi]
     dist2 = np.einsum("ij,ij->i", rel, rel)
     rho = fr[gi] + pr[pi]
-    keep = _sphere_meets_cone(rel, dist2, fn[patch_face[pi]], rho, angle_rad, reach_m)
+    keep = _sphere_meets_cone(
+        rel, dist2, fn[patch_face[pi]], rho, np.cos(angle_rad), np.sin(angle_rad), reach_m
+    )
     pi, gi, dist2 = pi[keep], gi[keep], dist2[keep]
     # rank-major order (every patch's nearest face first, then its second, ...), so that a
     # triangle whose cone a near face meets is settled by its first tests
@@ -143,20 +164,22 @@ def _sphere_meets_cone(
     dist2: np.ndarray,
     axis: np.ndarray,
     rho: np.ndarray,
-    angle_rad: float,
+    cos_half: float | np.ndarray,
+    sin_half: float | np.ndarray,
     reach_m: float,
 ) -> np.ndarray:
     """(k,) bool: spheres at `rel` (k, 3) from cone apices (squared distance dist2 (k,), radius
-    rho (k,)) may meet the cones (unit axis (k, 3), half-angle `angle_rad`) within `reach_m`:
-    the sphere holds the apex, or its centre is within angle + asin(rho / distance) of the
-    axis (in cosines: along >= cos(angle) sqrt(dist2 - rho^2) - sin(angle) rho)."""
+    rho (k,)) may meet the cones (unit axis (k, 3), half-angle of cosine `cos_half` and sine
+    `sin_half`, scalars or (k,)) within `reach_m`: the sphere holds the apex, or its centre is
+    within the half-angle + asin(rho / distance) of the axis (in cosines: along >= cos(half)
+    sqrt(dist2 - rho^2) - sin(half) rho)."""
     along = np.einsum("ij,ij->i", rel, axis)
     slack = np.sqrt(np.maximum(dist2 - rho * rho, 0.0))
-    cone = along >= np.cos(angle_rad) * slack - np.sin(angle_rad) * rho
+    cone = along >= cos_half * slack - sin_half * rho
     return (dist2 <= (reach_m + rho) ** 2) & ((dist2 <= rho * rho) | cone)
 
 
-def free_cones(
+def free_angles(
     centres: np.ndarray,
     normals: np.ndarray,
     source: np.ndarray,
@@ -166,14 +189,16 @@ def free_cones(
     reach_m: float,
     lift_m: float,
 ) -> np.ndarray:
-    """(n,) bool: no face of the mesh (vertices (v, 3) m, faces (f, 3)) meets the viewing cone
-    of triangle t (centre (n, 3), unit normal (n, 3), on mesh face `source` (n,)): apex at the
-    centre, axis the normal, half-angle `max_angle_rad` (+ `MARGIN_RAD`), above `lift_m` / 2,
-    within `reach_m`. A segment from the lifted centre to a camera in that cone is clear."""
+    """(n,) rad: the half-angle of the viewing cone of triangle t (centre (n, 3), unit normal
+    (n, 3), on mesh face `source` (n,); apex at the centre, axis the normal, above `lift_m` / 2,
+    within `reach_m`) that no face of the mesh (vertices (v, 3) m, faces (f, 3)) meets: a
+    segment from the lifted centre to a camera within that angle of the normal is clear.
+    `max_angle_rad` where no face meets the cone of `max_angle_rad` + `MARGIN_RAD` (the whole
+    viewing cone is free); else the least angle at which a face meets it, less `MARGIN_RAD`
+    (negative where a face meets the axis)."""
     n = len(centres)
-    free = np.ones(n, dtype=bool)
     if n == 0 or len(faces) == 0:
-        return free
+        return np.full(n, float(max_angle_rad))
     tri = np.asarray(vertices, dtype=float)[np.asarray(faces)]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
@@ -189,18 +214,29 @@ def free_cones(
     first = np.repeat(ptr[pi] - np.cumsum(per) + per, per)
     ti = order[first + np.arange(int(per.sum()))]
     gi = np.repeat(gi, per)
-    tan_half = float(np.tan(angle))
+    tan2_half = float(np.tan(angle)) ** 2
     fc = tri.mean(axis=1)
     fr = np.linalg.norm(tri - fc[:, None, :], axis=2).max(axis=1)
+    # per triangle: the least squared tangent at which a face met the cone so far, and the
+    # cosine and sine of the cone a face must still meet to narrow it
+    entry2 = np.full(n, np.inf)
+    cos_t, sin_t = np.full(n, np.cos(angle)), np.full(n, np.sin(angle))
     for s in range(0, len(ti), CHUNK):
         t, g = ti[s : s + CHUNK], gi[s : s + CHUNK]
-        live = free[t]  # a triangle already met needs no more tests
+        live = entry2[t] > 0  # a triangle whose axis a face meets needs no more tests
         t, g = t[live], g[live]
         rel = fc[g] - centres[t]
-        near = _sphere_meets_cone(
-            rel, np.einsum("ij,ij->i", rel, rel), normals[t], fr[g], angle, reach_m
-        )
+        dist2 = np.einsum("ij,ij->i", rel, rel)
+        near = _sphere_meets_cone(rel, dist2, normals[t], fr[g], cos_t[t], sin_t[t], reach_m)
         t, g = t[near], g[near]
-        met = cone_meets_triangle(centres[t], normals[t], tri[g], tan_half, cap)
-        free[t[met]] = False
-    return free
+        r2 = cone_entry_tan2(centres[t], normals[t], tri[g], cap)
+        met = r2 <= tan2_half
+        t = t[met]
+        np.minimum.at(entry2, t, r2[met])
+        t = np.unique(t)
+        narrowed = np.arctan(np.sqrt(entry2[t]))
+        cos_t[t], sin_t[t] = np.cos(narrowed), np.sin(narrowed)
+    with np.errstate(divide="ignore"):
+        return np.where(
+            entry2 > tan2_half, float(max_angle_rad), np.arctan(np.sqrt(entry2)) - MARGIN_RAD
+        )

@@ -52,7 +52,7 @@ class Pairs:
     v_px: np.ndarray  # (p,) image row
     depth_m: np.ndarray  # (p,) depth along the optical axis
     n_tested: int = 0  # pairs passing the cheap tests (each needs a clear segment)
-    n_cast: int = 0  # of them, rays cast (the others' triangles have free cones)
+    n_cast: int = 0  # of them, rays cast (the others within their triangles' free cones)
 
     def __len__(self) -> int:
         return len(self.cam)
@@ -170,6 +170,9 @@ class _Scene:
     ray_start: np.ndarray  # (n, 3) ray origins: centres lifted RAY_EPS_M along the normals
     ray_start32: np.ndarray  # (n, 3) the same in the caster's float32 scene coordinates
     free: np.ndarray | None  # (n,) bool: no face meets the triangle's viewing cone (no ray)
+    # (n,) float32 squared cosine of the free angle of the triangles whose cone is free only
+    # within it (`cones.free_angles`), inf for the others: no ray where along^2 >= it * dist^2
+    free_cos2: np.ndarray | None
 
     @classmethod
     def build(
@@ -181,9 +184,16 @@ class _Scene:
         max_angle_rad: float,
         max_depth_m: float,
         block_m: float,
-        free: np.ndarray | None = None,
+        free_rad: np.ndarray | None = None,
     ) -> _Scene:
         start = centres + RAY_EPS_M * normals
+        free = free_cos2 = None
+        if free_rad is not None:
+            free_rad = np.asarray(free_rad, dtype=float)
+            free = free_rad >= max_angle_rad
+            partial = (free_rad > 0) & ~free
+            free_cos2 = np.full(len(free_rad), np.inf, dtype=np.float32)
+            free_cos2[partial] = np.cos(free_rad[partial]) ** 2
         return cls(
             caster,
             centres,
@@ -198,7 +208,8 @@ class _Scene:
             cc32=np.einsum("ij,ij->i", centres, centres).astype(np.float32),
             ray_start=start,
             ray_start32=caster.to_scene32(start),
-            free=None if free is None else np.asarray(free, dtype=bool),
+            free=free,
+            free_cos2=free_cos2,
         )
 
 
@@ -303,7 +314,7 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     n_tested = int(np.count_nonzero(ok))
     if n_tested == 0:
         return _empty_pairs()
-    n_cast = _occlude(scene, C, sub, ok)
+    n_cast = _occlude(scene, C, sub, ok, dense[0], dense[1])
     # The visible pairs, camera-major: indices into the dense (c, m) arrays, found once the rays
     # have cleared the occluded ones (no per-pair compaction of the tested pairs).
     flat = np.flatnonzero(ok)
@@ -331,14 +342,31 @@ def _group_pairs(scene: _Scene, C: np.ndarray, R: np.ndarray) -> Pairs:
     )
 
 
-def _occlude(scene: _Scene, C: np.ndarray, sub: np.ndarray, ok: np.ndarray) -> int:
+def _occlude(
+    scene: _Scene,
+    C: np.ndarray,
+    sub: np.ndarray,
+    ok: np.ndarray,
+    along: np.ndarray,
+    dist2: np.ndarray,
+) -> int:
     """Clear `ok` (c, m) (the pairs of cameras C (c, 3) and triangles `sub` (m,) that passed the
-    cheap tests) where the segment from the lifted triangle centre to the camera is occluded,
-    and return the number of rays cast: none for the triangles with free cones."""
+    cheap tests, with their (c, m) float32 along-normal and squared distances) where the segment
+    from the lifted triangle centre to the camera is occluded, and return the number of rays
+    cast: none for the triangles with free cones, nor for the cameras within the free angle of
+    the others (`cones.free_angles`)."""
     cast = ok if scene.free is None else ok & ~np.take(scene.free, sub)[None, :]
     flat = np.flatnonzero(cast)
     ci = flat // len(sub)
     ti = np.take(sub, flat - ci * len(sub))
+    if scene.free_cos2 is not None:
+        # within the free angle: along >= cos(free angle) dist (along > 0 for every tested
+        # pair); a NaN product (inf * 0) casts the ray
+        a = np.take(along, flat)
+        a *= a
+        ray = np.flatnonzero(~(a >= np.take(scene.free_cos2, ti) * np.take(dist2, flat)))
+        if len(ray) < len(flat):
+            flat, ci, ti = np.take(flat, ray), np.take(ci, ray), np.take(ti, ray)
     # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)
@@ -393,21 +421,29 @@ def iter_visible_pairs(
     chunk: int = 128,
     block_m: float = 3.0,
     workers: int | None = None,
-    free: np.ndarray | None = None,
+    free_rad: np.ndarray | None = None,
 ) -> Iterator[tuple[int, Pairs]]:
     """The pairs of `visible_pairs`, camera chunk by camera chunk, in camera order: yields
     (first camera of the chunk, its pairs with `cam` counted from that camera), the segments
     tested in `Pairs.n_tested` and the rays cast for them in `Pairs.n_cast`. Chunks run on `workers` threads (default: all CPUs), at most
     two chunks per thread ahead of the consumer, so memory stays bounded by what the consumer
-    keeps. `free` (n,) bool: triangles whose viewing cones no face meets (`cones.free_cones`
-    at `max_angle_rad` and `max_reach_m`): their segments are clear without a ray cast, the
-    same answer (`Pairs.n_cast` counts the rays cast)."""
+    keeps. `free_rad` (n,) rad: the free angle of each triangle's viewing cone
+    (`cones.free_angles` at `max_angle_rad` and `max_reach_m`): segments to the cameras within
+    it of the normal are clear without a ray cast, the same answer (`Pairs.n_cast` counts the
+    rays cast)."""
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
     Rs = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
     centres = np.asarray(centres, dtype=float)
     normals = np.asarray(normals, dtype=float)
     scene = _Scene.build(
-        caster, centres, normals, camera, max_angle_rad, max_gsd_m * camera.fx_px, block_m, free
+        caster,
+        centres,
+        normals,
+        camera,
+        max_angle_rad,
+        max_gsd_m * camera.fx_px,
+        block_m,
+        free_rad,
     )
     starts = list(range(0, len(positions), chunk))
 
@@ -447,7 +483,7 @@ def visible_pairs(
     block_m: float = 3.0,
     max_pairs: int | None = None,
     workers: int | None = None,
-    free: np.ndarray | None = None,
+    free_rad: np.ndarray | None = None,
 ) -> Pairs:
     """All (camera, triangle) pairs where camera k sees centre t: it projects inside the
     image, lies in front of the camera, the angle between the triangle normal and the ray to the
@@ -480,7 +516,7 @@ def visible_pairs(
         chunk,
         block_m,
         workers,
-        free,
+        free_rad,
     ):
         n_rays += p.n_tested
         n_cast += p.n_cast

@@ -1,6 +1,6 @@
 """Free viewing cones: the exact cone-triangle test never misses a triangle that enters the
-cone (against dense samples), and visibility with the free cones skipping their rays gives the
-pairs of casting every ray."""
+cone, nor puts its least entry angle above that of any sample (against dense samples), and
+visibility with the free angles skipping their rays gives the pairs of casting every ray."""
 
 from __future__ import annotations
 
@@ -46,15 +46,27 @@ def test_the_cone_test_misses_no_triangle_that_enters_the_cone() -> None:
     # where the test says "met" but no sample is, the triangle passes close to the cone
     near = _inside_cone(points, apex, axis, tan_half * 1.2 + 0.05, cap * 0.5).any(axis=1)
     assert np.all(near[met & ~sampled])
+    # the least entry angle: no sample above the cap lies closer to the axis, and off the axis
+    # the nearest sample is close to it
+    entry = np.sqrt(cones.cone_entry_tan2(apex, axis, tri, cap))
+    rel = points - apex[:, None, :]
+    z = np.einsum("ksi,ki->ks", rel, axis)
+    radial = np.linalg.norm(rel - z[..., None] * axis[:, None, :], axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tan_sample = np.where(z >= cap, radial / z, np.inf).min(axis=1)
+    assert np.all(entry <= tan_sample * (1 + 1e-9) + 1e-12)
+    seen = np.isfinite(tan_sample) & (tan_sample < 3.0) & (entry > 0)
+    assert seen.sum() > 0.3 * k
+    assert np.all(tan_sample[seen] - entry[seen] <= 0.1 * (1 + tan_sample[seen]))
 
 
-def test_free_cones_skip_rays_and_keep_the_pairs() -> None:
+def test_free_angles_skip_rays_and_keep_the_pairs() -> None:
     mesh, _ = meshmod.validate_mesh(examples.house())
     sub, source = meshmod.subdivide(mesh, 0.8)
     caster = RayCaster(mesh)
     c = place_candidates(caster, sub, CAM, 12.0, 3.0, float(mesh.vertices[:, 2].min()), 2.0)
     max_angle, max_gsd = np.radians(60), 0.012
-    free = cones.free_cones(
+    free = cones.free_angles(
         sub.triangles_center,
         sub.face_normals,
         source,
@@ -64,11 +76,19 @@ def test_free_cones_skip_rays_and_keep_the_pairs() -> None:
         visibility.max_reach_m(CAM, max_gsd),
         visibility.RAY_EPS_M,
     )
-    assert 0.2 < free.mean() < 0.9  # walls under the eaves and the chimney's roof are not free
+    whole = free >= max_angle
+    # walls under the eaves and the chimney's roof are not wholly free, most of them in part
+    assert 0.2 < whole.mean() < 0.9
+    assert ((free > np.radians(10)) & ~whole).sum() > 0.5 * (~whole).sum()
     args = (caster, sub.triangles_center, sub.face_normals, c.positions, c.R_world_from_cam, CAM)
     every = visibility.visible_pairs(*args, max_angle, max_gsd, chunk=32)
-    skipped = visibility.visible_pairs(*args, max_angle, max_gsd, chunk=32, free=free)
+    skipped = visibility.visible_pairs(*args, max_angle, max_gsd, chunk=32, free_rad=free)
+    # only the wholly free cones, as before the free angles
+    wholly = visibility.visible_pairs(
+        *args, max_angle, max_gsd, chunk=32, free_rad=np.where(whole, free, -1.0)
+    )
     for f in ("cam", "tri", "cos_angle", "u_px", "v_px", "depth_m"):
         np.testing.assert_array_equal(getattr(every, f), getattr(skipped, f))
+        np.testing.assert_array_equal(getattr(every, f), getattr(wholly, f))
     assert every.n_tested == skipped.n_tested == every.n_cast > len(every) > 0
-    assert skipped.n_cast < 0.8 * skipped.n_tested
+    assert skipped.n_cast < 0.7 * wholly.n_cast < 0.8 * 0.7 * skipped.n_tested
