@@ -60,6 +60,13 @@ VARIANTS: dict[str, dict[str, Any]] = {
         "count_all": True,
         "min_gain": 0.002,
     },
+    "no-far-ground": {"far_ground_m": None},  # the default before near ground (README)
+}
+# every variant as measured before near ground was the default (on low buildings)
+VARIANTS |= {
+    f"{k}-no-far-ground": {**v, "far_ground_m": None}
+    for k, v in list(VARIANTS.items())
+    if k != "no-far-ground"
 }
 
 
@@ -210,7 +217,10 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "height. Completeness: share of the observable building surface within 0.10 / 0.25 m "
         "of a reconstructed point (planner/evaluation/completeness.py); accuracy: points within "
         "5 / 50 cm of the rendered scene (building and ground), and of the points whose nearest "
-        "surface is the building (building points); camera error after a similarity alignment.",
+        "surface is the building (building points); camera error after a similarity alignment. "
+        "The default plan pitches views down to see the ground within 25 m on buildings no "
+        "taller than they are wide (near ground, README); `-no-far-ground` rows are without it, "
+        "as the default was before; the two `manifold4` buildings were measured before it.",
         "",
     ]
     for f in sorted(work.glob("*.json")):

@@ -117,6 +117,7 @@ _SUMMED = (
     "visibility_pairs_estimated",
     "segments_tested",
     "rays_cast",
+    "pitched_down_for_near_ground",
     "reconstructable_triangles",
     "selected",
     "image_blocks",

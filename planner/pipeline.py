@@ -83,11 +83,11 @@ class PlanParams:
     # seeded selection (departure, README): the orbit at this front overlap is selected first,
     # the paper's greedy selection adds what it leaves unreconstructed; None: the paper's rule
     skeleton_overlap: float | None = None
-    # near ground (departure, README, off by default): a selected view whose image's top edge
-    # would meet the ground farther than this (m, horizontal) is pitched down until it meets
-    # it there (the far ground, seen from few directions, is the least accurate part of the
-    # model); None: the candidates' pitch
-    far_ground_m: float | None = None
+    # near ground (departure, README): a selected view whose image's top edge would meet the
+    # ground farther than this (m, horizontal) is pitched down until it meets it there (the far
+    # ground, seen from few directions, is the least accurate part of the model); only on a
+    # building no taller than it is wide (`_turns_near_ground`); None: the candidates' pitch
+    far_ground_m: float | None = 25.0
 
     def validate(self) -> None:
         checks = [
@@ -412,8 +412,10 @@ def _plan_hoppe(
         del reduced
     with timer.stage("selection"):
         sel = _select(h, c, camera, params, n_fixed, progress)
-    if params.far_ground_m is not None:
+    pitch_before = c.pitch_rad[sel.selected]
+    if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
         c = _near_ground(c, sel.selected, camera, ground_z, params.far_ground_m)
+    n_turned = int(np.count_nonzero(c.pitch_rad[sel.selected] != pitch_before))
     vps = _viewpoints(c, sel.selected, h.cam_hist_count)
     counts = {
         "faces_in": len(mesh.faces),
@@ -435,6 +437,7 @@ def _plan_hoppe(
         # for them (none where the triangle's viewing cone is free)
         "segments_tested": n_rays + c.n_total,
         "rays_cast": n_cast + c.n_total,
+        "pitched_down_for_near_ground": n_turned,
     }
     summary = {"method": "hoppe2012", **counts, **_selection_summary(sel, n_tris)}
     summary["stage_seconds"] = timer.seconds
@@ -491,6 +494,16 @@ def _select(
         preselected=np.arange(len(c) - n_fixed, len(c)),
         progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
     )
+
+
+def _turns_near_ground(mesh: trimesh.Trimesh, ground_z: float) -> bool:
+    """Whether the near-ground rule applies: the building is no taller than it is wide.
+    Measured (README): on the five low buildings of the quality suite it makes 0.3-2.1 points
+    more of all points < 5 cm at the same completeness; on a tower the roof views it turns
+    (34-37 m up, by 4-15 deg on the example tower) are joined to the rest of the network through
+    the far ground, and 6 of its 49 images stop registering."""
+    height = float(mesh.bounds[1, 2]) - ground_z
+    return height <= float(max(mesh.extents[:2]))
 
 
 def _near_ground(

@@ -1,5 +1,6 @@
-"""Near ground (`PlanParams.far_ground_m`, `pnd-fly plan --far-ground`): selected views are
-pitched down until the image's top edge meets the ground within the distance."""
+"""Near ground (`PlanParams.far_ground_m`, `pnd-fly plan --far-ground`, on by default): on a
+building no taller than it is wide, selected views are pitched down until the image's top edge
+meets the ground within the distance; a tower keeps its views' pitch."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import trimesh
 from scenes import small_building
 
 from pnd_fly.errors import InputError
@@ -44,8 +46,13 @@ def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
     m, _ = meshmod.validate_mesh(small_building())
     cam = load_camera("lx3")
     base = PlanParams(gsd_m=0.012)
-    plain, _ = plan_viewpoints(m, cam, base)
-    near, _ = plan_viewpoints(m, cam, replace(base, far_ground_m=12.0))
+    plain, s0 = plan_viewpoints(m, cam, replace(base, far_ground_m=None))
+    near, s1 = plan_viewpoints(m, cam, replace(base, far_ground_m=12.0))
+    assert s0["pitched_down_for_near_ground"] == 0
+    changed = sum(
+        a.gimbal_pitch_deg != b.gimbal_pitch_deg for a, b in zip(plain, near, strict=True)
+    )
+    assert s1["pitched_down_for_near_ground"] == changed > 0
     pos = np.array([v.position_local_m for v in near])
     assert np.allclose(pos, [v.position_local_m for v in plain])
     assert [v.yaw_deg for v in near] == pytest.approx([v.yaw_deg for v in plain])
@@ -61,3 +68,34 @@ def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
     )
     with pytest.raises(InputError, match="far ground"):
         PlanParams(far_ground_m=0.0).validate()
+
+
+def test_a_tower_keeps_its_views_pitch():
+    """Taller than wide: the rule does not apply (a tower's roof views are joined to the rest
+    of the network through the far ground; turned, they stop registering)."""
+    tower = trimesh.creation.box(extents=(4, 4, 9))
+    tower.apply_translation((0, 0, 4.5))
+    tower.update_faces(~(tower.face_normals[:, 2] < -0.99))
+    m, _ = meshmod.validate_mesh(tower)
+    cam = load_camera("lx3")
+    base = PlanParams(gsd_m=0.012)
+    plain, _ = plan_viewpoints(m, cam, replace(base, far_ground_m=None))
+    near, summary = plan_viewpoints(m, cam, replace(base, far_ground_m=5.0))
+    assert summary["pitched_down_for_near_ground"] == 0
+    assert [v.R_world_from_cam for v in near] == [v.R_world_from_cam for v in plain]
+    # the same views with the tower's top cut to its width: the rule applies, some are turned
+    low, _ = meshmod.validate_mesh(small_building())
+    _, s_low = plan_viewpoints(low, cam, replace(base, far_ground_m=5.0))
+    assert s_low["pitched_down_for_near_ground"] > 0
+
+
+def test_cli_default_is_on_and_zero_turns_it_off():
+    from pnd_fly.cli import parse_args
+    from pnd_fly.commands.plan import params_from_args
+
+    default = params_from_args(parse_args(["plan", "mesh.ply", "-o", "out"]))
+    assert default.far_ground_m == PlanParams().far_ground_m == 25.0
+    off = params_from_args(parse_args(["plan", "mesh.ply", "-o", "out", "--far-ground", "0"]))
+    assert off.far_ground_m is None
+    with pytest.raises(InputError, match="far ground"):
+        params_from_args(parse_args(["plan", "m.ply", "-o", "o", "--far-ground", "-3"])).validate()

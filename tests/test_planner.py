@@ -292,13 +292,14 @@ def test_memory_guard_refuses_with_advice():
 
 def test_seeded_selection_starts_with_the_orbit_and_fills_the_rest():
     """--skeleton: the orbit's views first (triangle -1), then the paper's choice adds views
-    until the raised target is met; every view keeps the margin and the minimum height."""
+    until the raised target is met; every view keeps the margin and the minimum height (near
+    ground off: it would pitch the orbit's views down too)."""
     from pnd_fly.planner.orbit import plan_orbit_layout
     from pnd_fly.planner.pipeline import plan_viewpoints
 
     m, _ = meshmod.validate_mesh(small_building())
     cam = load_camera("lx3")
-    params = PlanParams(gsd_m=0.012, skeleton_overlap=0.3, target=0.999)
+    params = PlanParams(gsd_m=0.012, skeleton_overlap=0.3, target=0.999, far_ground_m=None)
     vps, summary = plan_viewpoints(m, cam, params)
     ring = plan_orbit_layout(m, cam, 0.012, 3.0, 2.0, 0.3)
     k = len(ring.positions_local_m)

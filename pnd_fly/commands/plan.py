@@ -6,8 +6,12 @@ import argparse
 import json
 import sys
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from pnd_fly.commands import mission_args
+
+if TYPE_CHECKING:
+    from pnd_fly.planner.pipeline import PlanParams
 
 HELP = "plan viewpoints (Hoppe et al. 2012) and the mission for a building mesh"
 
@@ -178,20 +182,17 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--far-ground",
         type=float,
-        default=None,
+        default=d.far_ground_m,
         metavar="M",
-        help="pitch views down until the image's top edge meets the ground within M m "
-        "(horizontal; e.g. 25: the far ground is the least accurate part of a model; default off)",
+        help="on a building no taller than it is wide, pitch views down until the image's top "
+        "edge meets the ground within M m (horizontal: the far ground is the least accurate part "
+        "of a model; default %(default)s; 0: off)",
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    from pnd_fly.actions.plan import plan_to_dir
-    from pnd_fly.georef import Georef
-    from pnd_fly.jsonfile import check_output_dir
-    from pnd_fly.planner.camera import load_camera
+def params_from_args(args: argparse.Namespace) -> PlanParams:
+    """The planner's parameters from `pnd-fly plan`'s arguments (not yet validated)."""
     from pnd_fly.planner.pipeline import PlanParams
-    from pnd_fly.progress import print_summary, progress_bar
 
     params = PlanParams(
         gsd_m=args.gsd,
@@ -215,10 +216,21 @@ def run(args: argparse.Namespace) -> int:
         min_gain=args.min_gain,
         min_views=args.min_views,
         skeleton_overlap=args.skeleton,
-        far_ground_m=args.far_ground,
+        far_ground_m=None if args.far_ground == 0 else args.far_ground,
     )
     if args.oblique:
         params = replace(params, oblique_deg=(15.0, 30.0), max_pitch_deg=0.0)
+    return params
+
+
+def run(args: argparse.Namespace) -> int:
+    from pnd_fly.actions.plan import plan_to_dir
+    from pnd_fly.georef import Georef
+    from pnd_fly.jsonfile import check_output_dir
+    from pnd_fly.planner.camera import load_camera
+    from pnd_fly.progress import print_summary, progress_bar
+
+    params = params_from_args(args)
     params.validate()
     check_output_dir(args.out, "mission folder")
     camera = load_camera(args.camera)
