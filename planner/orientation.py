@@ -62,7 +62,8 @@ def pitch_for_near_ground(
     """(k,) gimbal pitch (rad) at which the image's top edge meets the ground at most
     `max_ground_m` (horizontal) from the camera, `height_m` (k,) above it. Views whose top edge
     already meets it nearer, or looks at or above the horizon (a view looking across, the sky
-    beyond), keep their pitch; none goes below `min_pitch_rad` (the gimbal's limit).
+    beyond), keep their pitch; none is turned below `min_pitch_rad` (a view already below it
+    keeps its pitch: views are only ever pitched down).
     `top_half_fov_rad`: angle between the optical axis and the ray through the image's top edge
     (atan(cy / fy))."""
     pitch = np.asarray(pitch_rad, dtype=float)
@@ -71,4 +72,4 @@ def pitch_for_near_ground(
     reach = np.divide(h, np.tan(top), out=np.full_like(h, np.inf), where=top > 0)
     far = (top > 0) & (h > 0) & (reach > max_ground_m)
     need = -(np.arctan2(h, max_ground_m) + top_half_fov_rad)
-    return np.where(far, np.maximum(need, min_pitch_rad), pitch)
+    return np.where(far, np.minimum(np.maximum(need, min_pitch_rad), pitch), pitch)

@@ -496,6 +496,14 @@ def _select(
     )
 
 
+# near ground turns no view below this pitch (deg): a roof view pitched nearer to nadir no
+# longer sees the walls it is joined through (measured, README: `eaves` with its roof views
+# turned to -73..-78 deg registered 39 of 39, with a 20 m bound, to -79..-86 deg, 34 of 39; the
+# tower's, to -83..-86, were lost); -75 keeps most of the gain (`eaves` 98.2 % of points < 5 cm,
+# 98.4 without the floor, 96.3 without the turn)
+NEAR_GROUND_MIN_PITCH_DEG = -75.0
+
+
 def _turns_near_ground(mesh: trimesh.Trimesh, ground_z: float) -> bool:
     """Whether the near-ground rule applies: the building is no taller than it is wide.
     Measured (README): on the five low buildings of the quality suite it makes 0.3-2.1 points
@@ -518,7 +526,7 @@ def _near_ground(
         c.positions[k, 2] - ground_z,
         math.atan2(camera.cy_px, camera.fy_px),
         far_ground_m,
-        math.radians(camera.gimbal_pitch_min_deg),
+        math.radians(max(camera.gimbal_pitch_min_deg, NEAR_GROUND_MIN_PITCH_DEG)),
     )
     R = c.R_world_from_cam.copy()
     R[k] = R_world_from_cam_from_yaw_pitch(c.yaw_rad[k], pitch[k])

@@ -16,7 +16,7 @@ from pnd_fly.errors import InputError
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import load_camera
 from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, pitch_for_near_ground
-from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
+from pnd_fly.planner.pipeline import NEAR_GROUND_MIN_PITCH_DEG, PlanParams, plan_viewpoints
 
 HALF = math.radians(29.4)
 
@@ -40,6 +40,10 @@ def test_only_views_seeing_far_ground_are_pitched_down_to_the_distance():
     # never below the gimbal's limit
     tight = pitch_for_near_ground(pitch, h, HALF, 1.0, math.radians(-90.0))
     assert tight[0] == pytest.approx(math.radians(-90.0)) and tight.min() >= math.radians(-90.0)
+    # a floor above a view's pitch never raises it: views are only ever pitched down
+    floor = pitch_for_near_ground(pitch, h, HALF, 1.0, math.radians(-75.0))
+    assert floor[0] == pytest.approx(math.radians(-75.0)) and floor[1] == pitch[1]
+    assert (floor <= pitch).all()
 
 
 def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
@@ -60,7 +64,7 @@ def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
     p1 = np.radians([v.gimbal_pitch_deg for v in near])
     assert (p1 <= p0 + 1e-12).all() and (p1 < p0 - 1e-6).any()
     reach = _reach(p1, pos[:, 2], math.atan2(cam.cy_px, cam.fy_px))  # the ground is at z = 0
-    at_limit = np.isclose(p1, math.radians(cam.gimbal_pitch_min_deg))
+    at_limit = p1 <= math.radians(NEAR_GROUND_MIN_PITCH_DEG) + 1e-9  # turned to the floor, or below
     assert (np.isinf(reach) | (reach <= 12.0 + 1e-6) | at_limit).all()  # inf: looks across
     R = np.array([v.R_world_from_cam for v in near])
     assert np.allclose(
