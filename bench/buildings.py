@@ -19,6 +19,8 @@ them again (then the suite's figures are of new meshes):
   roof structure (52 m).
 - `pair`: two gabled houses (9 x 7 m, eaves 5 m, ridge 7.5 m) 5 m apart: closer than two
   safety margins, so no camera fits between them.
+- `block`: a 16 x 16 x 15 m block with a flat roof, nothing else (the commonest building; no
+  slope or corner detail between its faces, which meet at 90 deg).
 """
 
 from __future__ import annotations
@@ -115,12 +117,19 @@ def pair() -> trimesh.Trimesh:
     return _solid(parts)
 
 
+def block() -> trimesh.Trimesh:
+    m = _box((-8, -8, 0), (8, 8, 15))
+    m.update_faces(~(m.face_normals[:, 2] < -0.99))  # no floor
+    return m
+
+
 BUILT: dict[str, Callable[[], trimesh.Trimesh]] = {
     "eaves": eaves,
     "courtyard": courtyard,
     "lshape": lshape,
     "tall": tall,
     "pair": pair,
+    "block": block,
 }
 
 
