@@ -6,12 +6,18 @@ import numpy as np
 import trimesh
 
 
-def small_building() -> trimesh.Trimesh:
-    """A 6 x 4 x 4 m box standing on z = 0, no floor (like a DSM mesh)."""
-    box = trimesh.creation.box(extents=(6, 4, 4))
-    box.apply_translation((0, 0, 2))
+def box_building(extents: tuple[float, float, float]) -> trimesh.Trimesh:
+    """A box of `extents` (m) centred on the z axis, standing on z = 0, no floor (like a DSM
+    mesh)."""
+    box = trimesh.creation.box(extents=extents)
+    box.apply_translation((0, 0, extents[2] / 2))
     box.update_faces(~(box.face_normals[:, 2] < -0.99))
     return box
+
+
+def small_building() -> trimesh.Trimesh:
+    """A 6 x 4 x 4 m box standing on z = 0, no floor (like a DSM mesh)."""
+    return box_building((6, 4, 4))
 
 
 def gabled_house(

@@ -9,8 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import trimesh
-from scenes import small_building
+from scenes import box_building, small_building
 
 from pnd_fly.errors import InputError
 from pnd_fly.planner import mesh as meshmod
@@ -77,10 +76,7 @@ def test_plan_with_far_ground_keeps_positions_and_bounds_the_ground_in_view():
 def test_a_tower_keeps_its_views_pitch():
     """Taller than wide: the rule does not apply (a tower's roof views are joined to the rest
     of the network through the far ground; turned, they stop registering)."""
-    tower = trimesh.creation.box(extents=(4, 4, 9))
-    tower.apply_translation((0, 0, 4.5))
-    tower.update_faces(~(tower.face_normals[:, 2] < -0.99))
-    m, _ = meshmod.validate_mesh(tower)
+    m, _ = meshmod.validate_mesh(box_building((4, 4, 9)))
     cam = load_camera("lx3")
     base = PlanParams(gsd_m=0.012)
     plain, _ = plan_viewpoints(m, cam, replace(base, far_ground_m=None))
