@@ -101,16 +101,18 @@ def runs(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.cumsum(step, out=step)
 
 
-def distinct_per_camera(
-    cams: np.ndarray, cells: np.ndarray, n_cams: int, n_cells: int
-) -> np.ndarray:
-    """(n_cams,) number of distinct values of `cells` (ints in [0, n_cells)) among the pairs of
-    each camera (`cams`, `cells`: (p,)): one boolean (n_cams x n_cells) table, O(p + n_cams *
-    n_cells), no sort, temporaries bounded (slices of the pairs)."""
-    seen = np.zeros(n_cams * n_cells, dtype=bool)
-    for s in range(0, len(cams), 1 << 22):  # 8-byte keys of 4M pairs at a time
-        seen[cams[s : s + (1 << 22)] * np.int64(n_cells) + cells[s : s + (1 << 22)]] = True
-    return np.count_nonzero(seen.reshape(n_cams, n_cells), axis=1)
+def run_batches(lengths: np.ndarray, size: int) -> np.ndarray:
+    """(b + 1,) int64 boundaries of batches of whole consecutive runs (`lengths` (k,)): a batch
+    ends with the run in which the running total of the lengths reaches a multiple of `size`,
+    or with the last run, so it holds at most `size` elements plus its last run; batch i is the
+    runs bounds[i]:bounds[i + 1]. [0] when there are no runs."""
+    if len(lengths) == 0:
+        return np.zeros(1, dtype=np.int64)
+    cum = np.cumsum(lengths)
+    cuts = np.searchsorted(cum, np.arange(size, int(cum[-1]), size)) + 1
+    return np.concatenate([[0], np.unique(cuts[cuts < len(lengths)]), [len(lengths)]]).astype(
+        np.int64
+    )
 
 
 def gather(ptr: np.ndarray, order: np.ndarray, ids: np.ndarray) -> np.ndarray:

@@ -45,6 +45,7 @@ each other.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, distinct_per_camera, per_run, ranges, runs
+from pnd_fly.planner.clustering import Histograms, per_run, ranges, run_batches, runs
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
@@ -88,36 +89,64 @@ def _jacobian_rows(
 
 class _OpenPairs:
     """The pairs of the cameras whose overlap may still matter (`open_cam`), by triangle: a copy
-    of each triangle's run of (camera, cell) pairs (of `h`, in triangle order), compacted to
-    the pairs of open cameras whenever it is read (cameras only ever close), so the overlap
-    update reads about the pairs of open cameras instead of every pair of the triangles a
-    chosen camera sees, contiguously (3 bytes per pair while the cameras fit 16 bits).
+    of each triangle's run of pairs (of `h`, in triangle order) as keys camera << `shift` | cell
+    (cell: of the triangle centre in the camera's image), compacted to the pairs of open cameras
+    whenever it is read (cameras only ever close), so the overlap update reads about the pairs of
+    open cameras instead of every pair of the triangles a chosen camera sees, contiguously (4
+    bytes per pair while the keys fit 32 bits). Read in batches of about `BATCH` pairs, so that
+    every temporary stays in the cache and in the heap (no fresh pages per view).
     """
+
+    BATCH = 1 << 18
 
     def __init__(self, h: Histograms) -> None:
         self.start = h.tri_ptr[:-1]  # (n_tris,) triangle t's open pairs: start[t]:end[t]
         self.end = h.tri_ptr[1:].copy()
-        self.cam = h.cam.astype(np.uint16 if h.n_cams <= 2**16 else h.cam.dtype)
-        self.cell = h.cell.copy()
+        self.n_cams = h.n_cams
+        self.shift = max(1, (h.grid[0] * h.grid[1] - 1).bit_length())
+        width = 1 << self.shift
+        key_type = np.uint64 if h.n_cams * width > 2**32 else np.uint32
+        self.key: np.ndarray = np.empty(len(h), dtype=key_type)
+        seen = np.zeros(h.n_cams * width, dtype=bool)
+        for a in range(0, len(h), self.BATCH):
+            key = self.key[a : a + self.BATCH]
+            np.left_shift(h.cam[a : a + self.BATCH], self.shift, out=key, casting="unsafe")
+            np.bitwise_or(key, h.cell[a : a + self.BATCH], out=key, casting="unsafe")
+            seen[key] = True
+        # (n_cams,) cells of the image each camera's triangle centres occupy (at least 1)
+        self.cells_seen = np.maximum(np.count_nonzero(seen.reshape(-1, width), axis=1), 1)
 
-    def shared(
-        self, tris: np.ndarray, open_cam: np.ndarray, values: np.ndarray
+    def overlap_cells(
+        self, tris: np.ndarray, open_cam: np.ndarray, cell_new: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The cameras, and the cells of the triangle centres in their images, of the pairs of
-        the distinct triangles `tris` whose camera is open (`open_cam`: (n_cams,) bool), in
-        triangle order (as `ranges(h.tri_ptr, tris)` filtered), and `values` (one per triangle
-        of `tris`) repeated over each triangle's pairs."""
+        """Over the pairs of the distinct triangles `tris` whose camera is open (`open_cam`:
+        (n_cams,) bool), per camera (each (n_cams,) int64): its pairs (the triangle centres it
+        shares with the new camera), the distinct cells they hold in its image, and the
+        distinct cells they hold in the new camera's image (`cell_new`: one per triangle of
+        `tris`). Compacts the triangles' runs to the pairs of open cameras."""
+        width = 1 << self.shift
+        open_key = np.repeat(open_cam, width)  # (n_cams << shift,) the key's camera is open
+        seen_own = np.zeros(self.n_cams * width, dtype=bool)
+        seen_new = np.zeros(self.n_cams * width, dtype=bool)
+        count = np.zeros(self.n_cams, dtype=np.int64)
+        high = self.key.dtype.type(~(width - 1) & (2 ** (8 * self.key.itemsize) - 1))
         start, end = self.start[tris], self.end[tris]
-        pos = runs(start, end)  # the runs read, one per triangle of `tris`
-        cam, cell = self.cam[pos], self.cell[pos]
-        keep = open_cam[cam]
-        n_kept = per_run(keep, end - start)
-        cam, cell = cam[keep], cell[keep]
-        self.end[tris] = start + n_kept
-        kept = runs(start, start + n_kept)
-        self.cam[kept] = cam
-        self.cell[kept] = cell
-        return cam, cell, np.repeat(values, n_kept)
+        bounds = run_batches(end - start, self.BATCH).tolist()
+        for a, b in itertools.pairwise(bounds):
+            s, e = start[a:b], end[a:b]
+            key = self.key[runs(s, e)]
+            keep = open_key[key]
+            n_kept = per_run(keep, e - s)
+            if len(key) and not keep.all():
+                key = key[keep]
+                self.end[tris[a:b]] = s + n_kept
+                self.key[runs(s, s + n_kept)] = key
+            seen_own[key] = True
+            seen_new[(key & high) | np.repeat(cell_new[a:b], n_kept)] = True
+            count += np.bincount(key >> self.key.dtype.type(self.shift), minlength=self.n_cams)
+        per_cam = (self.n_cams, width)
+        own = np.count_nonzero(seen_own.reshape(per_cam), axis=1)
+        return count, own, np.count_nonzero(seen_new.reshape(per_cam), axis=1)
 
 
 class _Support:
@@ -144,30 +173,22 @@ class _Support:
 
 
 def _overlap_with_new(
-    h: Histograms,
-    shared_cam: np.ndarray,
-    shared_cell: np.ndarray,
-    shared_cell_new: np.ndarray,
+    open_pairs: _OpenPairs,
+    tris: np.ndarray,
+    open_cam: np.ndarray,
+    cell_new: np.ndarray,
     cells_seen: np.ndarray,
     c: int,
     min_shared: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Overlap of the cameras of the pairs `shared` (their cameras, the cells of their triangle
-    centres in their images and in c's image) with the new camera c (module docstring):
-    (m,) the cameras sharing at least `min_shared` (and one) triangle centres with c, and (m,)
-    their overlap; every other camera's is 0. `cells_seen` (n_cams,): cells each camera's
-    centres occupy. The distinct-cell table is (m x cells), not (cameras x cells): the pairs
-    of the other cameras go to one spare row, unread (no filtering pass)."""
-    counts = np.bincount(shared_cam, minlength=h.n_cams)
-    cams = np.flatnonzero(counts >= max(min_shared, 1))
-    m = len(cams)
-    local = np.full(h.n_cams, m, dtype=np.int64)  # row m: the spare row
-    local[cams] = np.arange(m)
-    lc = local[shared_cam]
-    n_cells = h.grid[0] * h.grid[1]
-    in_other = distinct_per_camera(lc, shared_cell, m + 1, n_cells)[:m] / cells_seen[cams]
-    in_new = distinct_per_camera(lc, shared_cell_new, m + 1, n_cells)[:m]
-    return cams, np.minimum(in_other, in_new / cells_seen[c])
+    """Overlap of the open cameras (`open_cam` (n_cams,) bool) with the new camera c (module
+    docstring), over the triangle centres of `tris` (the distinct triangles c sees; `cell_new`
+    their cells in c's image) that they see: (m,) the cameras sharing at least `min_shared`
+    (and one) centres with c, and (m,) their overlap; every other camera's is 0. `cells_seen`
+    (n_cams,): cells each camera's centres occupy."""
+    count, in_other, in_new = open_pairs.overlap_cells(tris, open_cam, cell_new)
+    cams = np.flatnonzero(count >= max(min_shared, 1))
+    return cams, np.minimum(in_other[cams] / cells_seen[cams], in_new[cams] / cells_seen[c])
 
 
 def monte_carlo_threshold(
@@ -238,7 +259,7 @@ def select_views(
     """
     rng = np.random.default_rng(seed)
     n_cams, n_tris = h.n_cams, h.n_tris
-    cam, cell = h.cam, h.cell
+    cell = h.cell
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
     bin_counts = h.bin_counts()  # (n_tris, n_bins) cameras per bin of T_H
     seen_by = bin_counts.sum(axis=1)
@@ -265,10 +286,9 @@ def select_views(
     best_match = np.zeros(n_cams)  # overlap with a selected camera within the match angle
     axis = R[:, :, 2]
     match_cos = -2.0 if match_angle_deg is None else float(np.cos(np.radians(match_angle_deg)))
-    gx, gy = h.grid
 
-    cells_seen = np.maximum(distinct_per_camera(cam, cell, n_cams, gx * gy), 1)
     open_pairs = _OpenPairs(h)
+    cells_seen = open_pairs.cells_seen
     n_done = 0  # reconstructed triangles among the counted ones
 
     selected: list[int] = []
@@ -331,8 +351,9 @@ def select_views(
         # Overlap of every other candidate with c, over the triangle centres both see.
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
-        shared = open_pairs.shared(t_all, open_cam, cell[own_all])  # in triangle order
-        cams, ov = _overlap_with_new(h, *shared, cells_seen, c, min_shared)
+        cams, ov = _overlap_with_new(
+            open_pairs, t_all, open_cam, cell[own_all], cells_seen, c, min_shared
+        )
         best_overlap[cams] = np.maximum(best_overlap[cams], ov)
         near = (axis @ axis[c])[cams] >= match_cos
         best_match[cams] = np.maximum(best_match[cams], np.where(near, ov, 0.0))

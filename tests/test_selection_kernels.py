@@ -1,17 +1,19 @@
 """The selection's overlap-update kernels give what their plain numpy forms give: the open-pair
-index compacted as cameras close, and the overlap of the cameras sharing centres with a new one."""
+index's shared centres and distinct cells per camera, compacted as cameras close, and the
+overlap of the cameras sharing centres with a new one."""
 
 from __future__ import annotations
 
 import dataclasses
 
 import numpy as np
+import pytest
 
 from pnd_fly.planner import clustering, selection, visibility
 from pnd_fly.planner.camera import Camera
 
 
-def _random_histograms(rng: np.random.Generator, n_cams: int, n_tris: int, p: float):
+def _random_histograms(rng: np.random.Generator, n_cams: int, n_tris: int, p: float, grid=(16, 12)):
     seen = rng.random((n_cams, n_tris)) < p
     cam_i, tri_i = np.nonzero(seen)
     k = len(cam_i)
@@ -27,26 +29,53 @@ def _random_histograms(rng: np.random.Generator, n_cams: int, n_tris: int, p: fl
     centres = rng.normal(size=(n_tris, 3))
     positions = rng.normal(size=(n_cams, 3)) + 20.0
     return clustering.Histograms.build(
-        pairs, centres, positions, camera, np.radians(10), np.radians(40)
+        pairs, centres, positions, camera, np.radians(10), np.radians(40), grid
     )
 
 
-def test_open_pairs_equal_the_filtered_triangle_runs() -> None:
+def _plain_cells(cams: np.ndarray, cells: np.ndarray, n_cams: int) -> np.ndarray:
+    """(n_cams,) distinct `cells` among each camera's pairs, by np.unique per camera."""
+    return np.array([len(np.unique(cells[cams == k])) for k in range(n_cams)])
+
+
+def _shared(h, tris: np.ndarray, open_cam: np.ndarray) -> np.ndarray:
+    """Positions of the pairs of the triangles `tris` whose camera is open, in triangle order."""
+    plain = clustering.ranges(h.tri_ptr, tris)
+    return plain[open_cam[h.cam[plain]]]
+
+
+@pytest.mark.parametrize("grid", [(16, 12), (20, 15)])  # uint8 cells, 8-bit keys; int16, 9-bit
+def test_open_pairs_count_the_shared_cells_of_open_cameras(grid) -> None:
     rng = np.random.default_rng(11)
-    h = _random_histograms(rng, 60, 300, 0.3)
+    h = _random_histograms(rng, 60, 300, 0.3, grid)
     index = selection._OpenPairs(h)
+    index.BATCH = 50  # many batches, some of one long run
+    n_cells = grid[0] * grid[1]
+    cell_of_new = rng.integers(0, n_cells, h.n_tris).astype(h.cell.dtype)
+    np.testing.assert_array_equal(
+        index.cells_seen, np.maximum(_plain_cells(h.cam, h.cell, h.n_cams), 1)
+    )
     open_cam = np.ones(h.n_cams, dtype=bool)
     for _ in range(40):
         open_cam &= rng.random(h.n_cams) > 0.08  # cameras only close
-        tris = rng.choice(h.n_tris, rng.integers(0, 80), replace=False)
-        got_cam, got_cell, got_value = index.shared(tris, open_cam, 3 * tris + 1)
-        plain = clustering.ranges(h.tri_ptr, tris)
-        kept = plain[open_cam[h.cam[plain]]]
-        np.testing.assert_array_equal(got_cam, h.cam[kept])
-        np.testing.assert_array_equal(got_cell, h.cell[kept])
-        np.testing.assert_array_equal(got_value, 3 * h.tri_bin_of(kept)[0] + 1)
+        tris = np.sort(rng.choice(h.n_tris, rng.integers(0, 80), replace=False))
+        count, own, new = index.overlap_cells(tris, open_cam, cell_of_new[tris])
+        kept = _shared(h, tris, open_cam)
+        cams = h.cam[kept]
+        np.testing.assert_array_equal(count, np.bincount(cams, minlength=h.n_cams))
+        np.testing.assert_array_equal(own, _plain_cells(cams, h.cell[kept], h.n_cams))
+        in_new = cell_of_new[h.tri_bin_of(kept)[0]]
+        np.testing.assert_array_equal(new, _plain_cells(cams, in_new, h.n_cams))
     assert not open_cam.all()
-    assert index.cam.dtype == np.uint16  # 60 cameras: 16 bits
+    everything = np.arange(h.n_tris)  # once read, each run holds its open cameras' pairs
+    index.overlap_cells(everything, open_cam, cell_of_new)
+    kept = _shared(h, everything, open_cam)
+    np.testing.assert_array_equal(
+        index.end - index.start, np.bincount(h.tri_bin_of(kept)[0], minlength=h.n_tris)
+    )
+    np.testing.assert_array_equal(
+        index.key[clustering.runs(index.start, index.end)] >> index.shift, h.cam[kept]
+    )
 
 
 def test_open_pairs_keep_wide_camera_indices() -> None:
@@ -57,41 +86,37 @@ def test_open_pairs_keep_wide_camera_indices() -> None:
     open_cam = np.ones(h.n_cams, dtype=bool)
     open_cam[70_000:70_020] = False
     tris = np.arange(0, 200, 3)
-    got_cam, _, _ = index.shared(tris, open_cam, tris)
-    plain = clustering.ranges(h.tri_ptr, tris)
-    np.testing.assert_array_equal(got_cam, h.cam[plain][open_cam[h.cam[plain]]])
-    assert got_cam.min() >= 70_020
+    count, _, _ = index.overlap_cells(tris, open_cam, np.zeros(len(tris), dtype=h.cell.dtype))
+    kept = _shared(h, tris, open_cam)
+    np.testing.assert_array_equal(count, np.bincount(h.cam[kept], minlength=h.n_cams))
+    assert count[:70_020].sum() == 0 and count.sum() > 0
 
 
 def _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared):
     """The overlap update as a (cameras x cells) table, every camera."""
-    n_cells = h.grid[0] * h.grid[1]
     sc = h.cam[shared]
-    in_other = clustering.distinct_per_camera(sc, h.cell[shared], h.n_cams, n_cells) / cells_seen
-    in_new = clustering.distinct_per_camera(
-        sc, cell_in_new[h.tri_bin_of(shared)[0]], h.n_cams, n_cells
-    )
+    in_other = _plain_cells(sc, h.cell[shared], h.n_cams) / cells_seen
+    in_new = _plain_cells(sc, cell_in_new[h.tri_bin_of(shared)[0]], h.n_cams)
     ov = np.minimum(in_other, in_new / cells_seen[c])
-    ov[np.bincount(sc, minlength=h.n_cams) < min_shared] = 0.0
+    ov[np.bincount(sc, minlength=h.n_cams) < max(min_shared, 1)] = 0.0
     return ov
 
 
 def test_overlap_with_new_equals_the_full_table() -> None:
     rng = np.random.default_rng(12)
     h = _random_histograms(rng, 50, 400, 0.2)
-    n_cells = h.grid[0] * h.grid[1]
-    cells_seen = np.maximum(clustering.distinct_per_camera(h.cam, h.cell, h.n_cams, n_cells), 1)
+    cells_seen = np.maximum(_plain_cells(h.cam, h.cell, h.n_cams), 1)
     for c in (0, 7, 31):
         own = h.cam_pairs(c)
-        cell_in_new = np.full(h.n_tris, -1, dtype=np.int64)
-        cell_in_new[h.tri_bin_of(own)[0]] = h.cell[own]
+        tris = h.tri_bin_of(own)[0]
+        cell_in_new = np.zeros(h.n_tris, dtype=h.cell.dtype)
+        cell_in_new[tris] = h.cell[own]
         open_cam = rng.random(h.n_cams) > 0.3
-        plain = clustering.ranges(h.tri_ptr, h.tri_bin_of(own)[0])
-        shared = plain[open_cam[h.cam[plain]]]
+        shared = _shared(h, tris, open_cam)
         for min_shared in (0, 1, 20, 60):
-            new_cells = cell_in_new[h.tri_bin_of(shared)[0]]
+            index = selection._OpenPairs(h)  # fresh: a read compacts it
             cams, ov = selection._overlap_with_new(
-                h, h.cam[shared], h.cell[shared], new_cells, cells_seen, c, min_shared
+                index, tris, open_cam, h.cell[own], cells_seen, c, min_shared
             )
             full = np.zeros(h.n_cams)
             full[cams] = ov

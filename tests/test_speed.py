@@ -1,5 +1,5 @@
 """The planner's fast kernels give what the plain numpy forms give: run ranges, flags per run,
-distinct cells per camera, closed-form eigenvalues, the counting sort's guard, one BLAS thread."""
+batches of runs, closed-form eigenvalues, the counting sort's guard, one BLAS thread."""
 
 from __future__ import annotations
 
@@ -46,14 +46,22 @@ def test_per_run_counts_the_true_flags_of_each_run() -> None:
     np.testing.assert_array_equal(got, long_runs)
 
 
-def test_distinct_cells_per_camera_counts_each_cell_once() -> None:
+def test_run_batches_cut_after_each_multiple_of_the_size() -> None:
     rng = np.random.default_rng(4)
-    cams = rng.integers(0, 30, 5000).astype(np.int32)
-    cells = rng.integers(0, 192, 5000).astype(np.int16)
-    got = clustering.distinct_per_camera(cams, cells, 40, 192)
-    expected = [len(np.unique(cells[cams == k])) for k in range(40)]
-    np.testing.assert_array_equal(got, expected)
-    assert got[30:].sum() == 0
+    lengths = rng.integers(0, 40, 300)
+    lengths[10] = 500  # a run longer than a batch
+    for size in (1, 37, 100, 10_000):
+        bounds = clustering.run_batches(lengths, size)
+        assert bounds[0] == 0 and bounds[-1] == len(lengths) and np.all(np.diff(bounds) > 0)
+        sums = np.add.reduceat(lengths, bounds[:-1])
+        last = lengths[bounds[1:] - 1]
+        assert np.all(sums - last < size)  # at most `size` elements before its last run
+        assert np.all(sums[:-1] >= 1)
+        assert sums.sum() == lengths.sum()
+    np.testing.assert_array_equal(clustering.run_batches(np.zeros(0, np.int64), 5), [0])
+    np.testing.assert_array_equal(
+        clustering.run_batches(np.array([3, 3, 3, 10, 1, 1]), 5), [0, 2, 4, 5, 6]
+    )
 
 
 def _information(rng: np.random.Generator, n: int, views: int) -> np.ndarray:
