@@ -127,14 +127,16 @@ class Histograms:
     The pairs are stored sorted by (triangle, bin), with the pairs seen at more than the
     maximum angle (kept for the overlap test only) in an extra slot after the last bin. So the
     pairs of a triangle, and of one bin of one triangle, are contiguous runs; `cam_order` lists
-    the pairs of each camera. Per pair only what selection needs is kept (9 bytes with
-    `cam_order`): camera and the overlap-grid cell of the triangle centre in the image; the
-    triangle and bin follow from the run holding the pair (`slot_of`), projection Jacobians
-    are recomputed from `centres` and `positions` when needed.
+    the pairs of each camera. Per pair only what selection needs is kept (8 bytes with
+    `cam_order`): camera and the overlap-grid cell of the triangle centre in the image, as one
+    key (`cams`, `cells`); the triangle and bin follow from the run holding the pair
+    (`slot_of`), projection Jacobians are recomputed from `centres` and `positions` when needed.
     """
 
-    cam: np.ndarray  # (p,) int32 camera of each pair, sorted by slot = tri * (n_bins + 1) + bin
-    cell: np.ndarray  # (p,) uint8 (int16 beyond 256 cells) overlap-grid cell of the centre
+    # (p,) uint32 (uint64 beyond 2^32 keys) camera << cell_bits | overlap-grid cell of the
+    # centre in the camera's image, of each pair, sorted by slot = tri * (n_bins + 1) + bin
+    key: np.ndarray
+    cell_bits: int  # bits of the cell in `key` (`cell_bits`)
     n_bins: int
     n_cams: int
     n_tris: int
@@ -147,9 +149,19 @@ class Histograms:
     slot_ptr: np.ndarray  # (n_tris * (n_bins + 1) + 1,)
     bins_mask: np.ndarray  # (n_tris,) bit b set when bin b of T_H is non-empty
     cam_hist_count: np.ndarray  # (n_cams,) pairs of each camera in some T_H (its support)
+    cells_seen: np.ndarray  # (n_cams,) distinct overlap-grid cells each camera's centres occupy
 
     def __len__(self) -> int:
-        return len(self.cam)
+        return len(self.key)
+
+    def cams(self, pair_idx: np.ndarray) -> np.ndarray:
+        """(k,) cameras (unsigned ints) of the pairs at positions `pair_idx` (k,)."""
+        return self.key[pair_idx] >> self.key.dtype.type(self.cell_bits)
+
+    def cells(self, pair_idx: np.ndarray) -> np.ndarray:
+        """(k,) overlap-grid cells (unsigned ints) of the triangle centres in the cameras' images,
+        of the pairs at positions `pair_idx` (k,)."""
+        return self.key[pair_idx] & self.key.dtype.type((1 << self.cell_bits) - 1)
 
     @classmethod
     def build(
@@ -216,7 +228,8 @@ class Histograms:
         cls, reduced: ReducedPairs, centres: np.ndarray, positions: np.ndarray
     ) -> Histograms:
         """Scatter the reduced segments into slot order by a counting sort, stable (camera
-        order within a slot), freeing each segment once written, and index the pairs by camera."""
+        order within a slot), freeing each segment once written, and index the pairs by camera;
+        count the distinct cells of each camera on the way (camera by camera, in a small table)."""
         n_tris, n_cams, n_bins, n_pairs = (
             len(centres),
             len(positions),
@@ -226,8 +239,9 @@ class Histograms:
         slot_ptr = np.zeros(len(reduced.slot_count) + 1, dtype=np.int64)
         np.cumsum(reduced.slot_count, out=slot_ptr[1:])
         fill = slot_ptr[:-1].copy()
-        cam = np.empty(n_pairs, dtype=np.int32)
-        cell = np.empty(n_pairs, dtype=cell_dtype(reduced.grid))
+        bits = cell_bits(reduced.grid)
+        key = np.empty(n_pairs, dtype=key_dtype(n_cams, reduced.grid))
+        cells_seen = np.zeros(n_cams, dtype=np.int64)
         cam_order = np.empty(n_pairs, dtype=np.int32 if n_pairs < 2**31 else np.int64)
         done = 0
         parts = reduced.parts
@@ -238,10 +252,19 @@ class Histograms:
             for a in range(0, len(per_cam), 128):  # 128 cameras at a time: small temporaries
                 cams = per_cam[a : a + 128]
                 lo, hi = int(ends[a] - cams[0]), int(ends[a + len(cams) - 1])
-                dest = _counting_sort_dest(slot[lo:hi], cams, fill)
+                dest = _counting_sort_dest(slot[lo:hi].astype(np.intp), cams, fill)
                 first = first_cam + a
-                cam[dest] = np.repeat(np.arange(first, first + len(cams), dtype=np.int32), cams)
-                cell[dest] = c[lo:hi]
+                # keys of the cameras counted from `first`: a (128 x cells) table of the cells
+                # (intp: a fancy index of another integer type costs ~3x)
+                local = np.repeat(np.arange(len(cams), dtype=np.intp) << bits, cams)
+                local |= c[lo:hi]
+                seen = np.zeros(len(cams) << bits, dtype=bool)
+                seen[local] = True
+                cells_seen[first : first + len(cams)] = np.count_nonzero(
+                    seen.reshape(len(cams), -1), axis=1
+                )
+                local += first << bits
+                key[dest] = local.astype(key.dtype)  # one type: a faster scatter
                 cam_order[done : done + len(dest)] = dest
                 done += len(dest)
             del slot, c
@@ -252,8 +275,8 @@ class Histograms:
         counts = np.diff(slot_ptr).reshape(n_tris, n_bins + 1)[:, :n_bins]
         bins_mask = ((counts > 0) * (1 << np.arange(n_bins))).sum(axis=1)
         return cls(
-            cam=cam,
-            cell=cell,
+            key=key,
+            cell_bits=bits,
             n_bins=n_bins,
             n_cams=n_cams,
             n_tris=n_tris,
@@ -266,6 +289,7 @@ class Histograms:
             slot_ptr=slot_ptr,
             bins_mask=bins_mask,
             cam_hist_count=reduced.cam_hist_count,
+            cells_seen=cells_seen,
         )
 
     def slot_of(self, pair_idx: np.ndarray) -> np.ndarray:
@@ -309,6 +333,16 @@ def _counting_sort_dest(slot: np.ndarray, per_cam: np.ndarray, fill: np.ndarray)
 def cell_dtype(grid: tuple[int, int]) -> type[np.unsignedinteger] | type[np.signedinteger]:
     """The narrowest integer type of the cells of an overlap grid (columns, rows)."""
     return np.uint8 if grid[0] * grid[1] <= 256 else np.int16
+
+
+def cell_bits(grid: tuple[int, int]) -> int:
+    """Bits of an overlap grid's (columns, rows) cell in a pair's key (`Histograms.key`)."""
+    return max(1, (grid[0] * grid[1] - 1).bit_length())
+
+
+def key_dtype(n_cams: int, grid: tuple[int, int]) -> type[np.unsignedinteger]:
+    """The type of the pairs' keys camera << `cell_bits` | cell: uint32 while they fit."""
+    return np.uint32 if n_cams << cell_bits(grid) <= 2**32 else np.uint64
 
 
 SEGMENT_PAIRS = 1 << 25
@@ -389,7 +423,7 @@ def reduce_chunks(
     """Reduce a stream of camera chunks (first camera, pairs with `cam` counted from it, in
     camera order, as `visibility.iter_visible_pairs` yields them) at once to what the histograms
     keep: the (triangle, bin) slot (bin n_bins beyond the maximum angle) and overlap-grid cell.
-    `Histograms.from_reduced` writes the 9-byte form while it frees these 5 bytes, segment by
+    `Histograms.from_reduced` writes the 8-byte form while it frees these 5 bytes, segment by
     segment (the full pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
     `PlanningError` (memory guard). `on_chunk(cameras, pairs)` is called per chunk."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))

@@ -79,7 +79,7 @@ def _jacobian_rows(
 ):
     """Projection Jacobian rows (a0, a1: (k, 3)) of the pairs `pair_idx` (k,) of triangles
     `tri` (k,), from the geometry."""
-    cam = h.cam[pair_idx]
+    cam = h.cams(pair_idx)
     Rk = np.take(R, cam, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     X = np.take(h.centres, tri, axis=0) - np.take(h.positions, cam, axis=0)
     Xc = np.einsum("ki,kij->kj", X, Rk)
@@ -89,8 +89,8 @@ def _jacobian_rows(
 
 class _OpenPairs:
     """The pairs of the cameras whose overlap may still matter (`open_cam`), by triangle: a copy
-    of each triangle's run of pairs (of `h`, in triangle order) as keys camera << `shift` | cell
-    (cell: of the triangle centre in the camera's image), compacted to the pairs of open cameras
+    of each triangle's run of pairs' keys (`Histograms.key`, camera << `shift` | cell of the
+    triangle centre in the camera's image), compacted to the pairs of open cameras
     whenever it is read (cameras only ever close), so the overlap update reads about the pairs of
     open cameras instead of every pair of the triangles a chosen camera sees, contiguously (4
     bytes per pair while the keys fit 32 bits). Read in batches of about `BATCH` pairs, so that
@@ -103,18 +103,8 @@ class _OpenPairs:
         self.start = h.tri_ptr[:-1]  # (n_tris,) triangle t's open pairs: start[t]:end[t]
         self.end = h.tri_ptr[1:].copy()
         self.n_cams = h.n_cams
-        self.shift = max(1, (h.grid[0] * h.grid[1] - 1).bit_length())
-        width = 1 << self.shift
-        key_type = np.uint64 if h.n_cams * width > 2**32 else np.uint32
-        self.key: np.ndarray = np.empty(len(h), dtype=key_type)
-        seen = np.zeros(h.n_cams * width, dtype=bool)
-        for a in range(0, len(h), self.BATCH):
-            key = self.key[a : a + self.BATCH]
-            np.left_shift(h.cam[a : a + self.BATCH], self.shift, out=key, casting="unsafe")
-            np.bitwise_or(key, h.cell[a : a + self.BATCH], out=key, casting="unsafe")
-            seen[key] = True
-        # (n_cams,) cells of the image each camera's triangle centres occupy (at least 1)
-        self.cells_seen = np.maximum(np.count_nonzero(seen.reshape(-1, width), axis=1), 1)
+        self.shift = h.cell_bits
+        self.key = h.key.copy()
 
     def overlap_cells(
         self, tris: np.ndarray, open_cam: np.ndarray, cell_new: np.ndarray
@@ -129,21 +119,22 @@ class _OpenPairs:
         seen_own = np.zeros(self.n_cams * width, dtype=bool)
         seen_new = np.zeros(self.n_cams * width, dtype=bool)
         count = np.zeros(self.n_cams, dtype=np.int64)
-        high = self.key.dtype.type(~(width - 1) & (2 ** (8 * self.key.itemsize) - 1))
+        high = ~(width - 1)  # the camera's bits of an intp key
         start, end = self.start[tris], self.end[tris]
         bounds = run_batches(end - start, self.BATCH).tolist()
         for a, b in itertools.pairwise(bounds):
             s, e = start[a:b], end[a:b]
             key = self.key[runs(s, e)]
-            keep = open_key[key]
+            index = key.astype(np.intp)  # a fancy index of another integer type costs ~3x
+            keep = open_key[index]
             n_kept = per_run(keep, e - s)
             if len(key) and not keep.all():
-                key = key[keep]
+                index = index[keep]
                 self.end[tris[a:b]] = s + n_kept
-                self.key[runs(s, s + n_kept)] = key
-            seen_own[key] = True
-            seen_new[(key & high) | np.repeat(cell_new[a:b], n_kept)] = True
-            count += np.bincount(key >> self.key.dtype.type(self.shift), minlength=self.n_cams)
+                self.key[runs(s, s + n_kept)] = key[keep]
+            seen_own[index] = True
+            seen_new[(index & high) | np.repeat(cell_new[a:b], n_kept)] = True
+            count += np.bincount(index >> self.shift, minlength=self.n_cams)
         per_cam = (self.n_cams, width)
         own = np.count_nonzero(seen_own.reshape(per_cam), axis=1)
         return count, own, np.count_nonzero(seen_new.reshape(per_cam), axis=1)
@@ -165,7 +156,7 @@ class _Support:
         """Remove the cameras of the distinct slots `slots` from their histograms."""
         slots = slots[~self.cleared[slots]]
         self.cleared[slots] = True
-        cams = self.h.cam[ranges(self.h.slot_ptr, slots)]
+        cams = self.h.cams(ranges(self.h.slot_ptr, slots))
         if len(cams) < 4096:
             np.subtract.at(self.support, cams, 1)
         else:
@@ -259,7 +250,6 @@ def select_views(
     """
     rng = np.random.default_rng(seed)
     n_cams, n_tris = h.n_cams, h.n_tris
-    cell = h.cell
     phi = monte_carlo_threshold(h, R, camera, mc_trials, rng, sigma_px)
     bin_counts = h.bin_counts()  # (n_tris, n_bins) cameras per bin of T_H
     seen_by = bin_counts.sum(axis=1)
@@ -288,7 +278,7 @@ def select_views(
     match_cos = -2.0 if match_angle_deg is None else float(np.cos(np.radians(match_angle_deg)))
 
     open_pairs = _OpenPairs(h)
-    cells_seen = open_pairs.cells_seen
+    cells_seen = np.maximum(h.cells_seen, 1)
     n_done = 0  # reconstructed triangles among the counted ones
 
     selected: list[int] = []
@@ -352,7 +342,7 @@ def select_views(
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
         cams, ov = _overlap_with_new(
-            open_pairs, t_all, open_cam, cell[own_all], cells_seen, c, min_shared
+            open_pairs, t_all, open_cam, h.cells(own_all), cells_seen, c, min_shared
         )
         best_overlap[cams] = np.maximum(best_overlap[cams], ov)
         near = (axis @ axis[c])[cams] >= match_cos

@@ -66,18 +66,20 @@ def test_streamed_histograms_equal_the_one_shot_sort(scene, monkeypatch, segment
     h = clustering.Histograms.from_chunks(
         chunks, sub.triangles_center, c.positions, CAM, np.radians(10), np.radians(40)
     )
-    np.testing.assert_array_equal(h.cam, cam)
     every = np.arange(len(h))
+    np.testing.assert_array_equal(h.cams(every), cam)
     np.testing.assert_array_equal(h.slot_of(every), tri.astype(np.int64) * 5 + b)
     np.testing.assert_array_equal(h.tri_bin_of(every)[0], tri)
     np.testing.assert_array_equal(h.tri_bin_of(every)[1], b)
-    np.testing.assert_array_equal(h.cell, cell)
+    np.testing.assert_array_equal(h.cells(every), cell)
+    distinct = [len(np.unique(cell[cam == k])) for k in range(len(c))]
+    np.testing.assert_array_equal(h.cells_seen, distinct)
     np.testing.assert_array_equal(h.slot_ptr, ptr)
     np.testing.assert_array_equal(h.in_hist(), b < 4)
     np.testing.assert_array_equal(h.cam_hist_count, np.bincount(pairs.cam[b < 4], minlength=len(c)))
     # the camera index lists every pair of each camera exactly once
     for k in (0, len(c) // 2, len(c) - 1):
-        np.testing.assert_array_equal(np.sort(h.cam_pairs(k)), np.flatnonzero(h.cam == k))
+        np.testing.assert_array_equal(np.sort(h.cam_pairs(k)), np.flatnonzero(h.cams(every) == k))
     assert np.array_equal(np.sort(h.cam_order), np.arange(len(h)))
 
 
@@ -109,7 +111,15 @@ def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
         chunks.append((start, visibility.Pairs(*fields, *rest)))
     monkeypatch.setattr(clustering, "SEGMENT_PAIRS", 700)  # 2-3 chunks per segment
     streamed = clustering.Histograms.from_chunks(chunks, *geometry)
-    for f in ("cam", "cell", "slot_ptr", "cam_ptr", "cam_order", "bins_mask", "cam_hist_count"):
+    for f in (
+        "key",
+        "slot_ptr",
+        "cam_ptr",
+        "cam_order",
+        "bins_mask",
+        "cam_hist_count",
+        "cells_seen",
+    ):
         np.testing.assert_array_equal(getattr(streamed, f), getattr(whole, f))
 
 

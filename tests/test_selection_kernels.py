@@ -41,7 +41,7 @@ def _plain_cells(cams: np.ndarray, cells: np.ndarray, n_cams: int) -> np.ndarray
 def _shared(h, tris: np.ndarray, open_cam: np.ndarray) -> np.ndarray:
     """Positions of the pairs of the triangles `tris` whose camera is open, in triangle order."""
     plain = clustering.ranges(h.tri_ptr, tris)
-    return plain[open_cam[h.cam[plain]]]
+    return plain[open_cam[h.cams(plain)]]
 
 
 @pytest.mark.parametrize("grid", [(16, 12), (20, 15)])  # uint8 cells, 8-bit keys; int16, 9-bit
@@ -51,9 +51,11 @@ def test_open_pairs_count_the_shared_cells_of_open_cameras(grid) -> None:
     index = selection._OpenPairs(h)
     index.BATCH = 50  # many batches, some of one long run
     n_cells = grid[0] * grid[1]
-    cell_of_new = rng.integers(0, n_cells, h.n_tris).astype(h.cell.dtype)
+    cell_of_new = rng.integers(0, n_cells, h.n_tris)
+    every = np.arange(len(h))
+    assert h.cells(every).max() == n_cells - 1  # (20, 15): past 8 bits
     np.testing.assert_array_equal(
-        index.cells_seen, np.maximum(_plain_cells(h.cam, h.cell, h.n_cams), 1)
+        h.cells_seen, _plain_cells(h.cams(every), h.cells(every), h.n_cams)
     )
     open_cam = np.ones(h.n_cams, dtype=bool)
     for _ in range(40):
@@ -61,9 +63,9 @@ def test_open_pairs_count_the_shared_cells_of_open_cameras(grid) -> None:
         tris = np.sort(rng.choice(h.n_tris, rng.integers(0, 80), replace=False))
         count, own, new = index.overlap_cells(tris, open_cam, cell_of_new[tris])
         kept = _shared(h, tris, open_cam)
-        cams = h.cam[kept]
+        cams = h.cams(kept)
         np.testing.assert_array_equal(count, np.bincount(cams, minlength=h.n_cams))
-        np.testing.assert_array_equal(own, _plain_cells(cams, h.cell[kept], h.n_cams))
+        np.testing.assert_array_equal(own, _plain_cells(cams, h.cells(kept), h.n_cams))
         in_new = cell_of_new[h.tri_bin_of(kept)[0]]
         np.testing.assert_array_equal(new, _plain_cells(cams, in_new, h.n_cams))
     assert not open_cam.all()
@@ -74,28 +76,29 @@ def test_open_pairs_count_the_shared_cells_of_open_cameras(grid) -> None:
         index.end - index.start, np.bincount(h.tri_bin_of(kept)[0], minlength=h.n_tris)
     )
     np.testing.assert_array_equal(
-        index.key[clustering.runs(index.start, index.end)] >> index.shift, h.cam[kept]
+        index.key[clustering.runs(index.start, index.end)] >> index.shift, h.cams(kept)
     )
 
 
 def test_open_pairs_keep_wide_camera_indices() -> None:
     rng = np.random.default_rng(14)
     h = _random_histograms(rng, 40, 200, 0.3)
-    h = dataclasses.replace(h, cam=h.cam + np.int32(70_000), n_cams=h.n_cams + 70_000)
+    wide = h.key + np.uint32(70_000 << h.cell_bits)
+    h = dataclasses.replace(h, key=wide, n_cams=h.n_cams + 70_000)
     index = selection._OpenPairs(h)
     open_cam = np.ones(h.n_cams, dtype=bool)
     open_cam[70_000:70_020] = False
     tris = np.arange(0, 200, 3)
-    count, _, _ = index.overlap_cells(tris, open_cam, np.zeros(len(tris), dtype=h.cell.dtype))
+    count, _, _ = index.overlap_cells(tris, open_cam, np.zeros(len(tris), dtype=np.uint8))
     kept = _shared(h, tris, open_cam)
-    np.testing.assert_array_equal(count, np.bincount(h.cam[kept], minlength=h.n_cams))
+    np.testing.assert_array_equal(count, np.bincount(h.cams(kept), minlength=h.n_cams))
     assert count[:70_020].sum() == 0 and count.sum() > 0
 
 
 def _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared):
     """The overlap update as a (cameras x cells) table, every camera."""
-    sc = h.cam[shared]
-    in_other = _plain_cells(sc, h.cell[shared], h.n_cams) / cells_seen
+    sc = h.cams(shared)
+    in_other = _plain_cells(sc, h.cells(shared), h.n_cams) / cells_seen
     in_new = _plain_cells(sc, cell_in_new[h.tri_bin_of(shared)[0]], h.n_cams)
     ov = np.minimum(in_other, in_new / cells_seen[c])
     ov[np.bincount(sc, minlength=h.n_cams) < max(min_shared, 1)] = 0.0
@@ -105,18 +108,20 @@ def _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared):
 def test_overlap_with_new_equals_the_full_table() -> None:
     rng = np.random.default_rng(12)
     h = _random_histograms(rng, 50, 400, 0.2)
-    cells_seen = np.maximum(_plain_cells(h.cam, h.cell, h.n_cams), 1)
+    cells_seen = np.maximum(
+        _plain_cells(h.cams(np.arange(len(h))), h.cells(np.arange(len(h))), h.n_cams), 1
+    )
     for c in (0, 7, 31):
         own = h.cam_pairs(c)
         tris = h.tri_bin_of(own)[0]
-        cell_in_new = np.zeros(h.n_tris, dtype=h.cell.dtype)
-        cell_in_new[tris] = h.cell[own]
+        cell_in_new = np.zeros(h.n_tris, dtype=np.uint8)
+        cell_in_new[tris] = h.cells(own)
         open_cam = rng.random(h.n_cams) > 0.3
         shared = _shared(h, tris, open_cam)
         for min_shared in (0, 1, 20, 60):
             index = selection._OpenPairs(h)  # fresh: a read compacts it
             cams, ov = selection._overlap_with_new(
-                index, tris, open_cam, h.cell[own], cells_seen, c, min_shared
+                index, tris, open_cam, h.cells(own), cells_seen, c, min_shared
             )
             full = np.zeros(h.n_cams)
             full[cams] = ov
