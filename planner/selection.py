@@ -107,13 +107,13 @@ class _OpenPairs:
         self.key = h.key.copy()
 
     def overlap_cells(
-        self, tris: np.ndarray, open_cam: np.ndarray, cell_new: np.ndarray
+        self, tris: np.ndarray, open_cam: np.ndarray, cell_new: np.ndarray, min_count: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Over the pairs of the distinct triangles `tris` whose camera is open (`open_cam`:
-        (n_cams,) bool), per camera (each (n_cams,) int64): its pairs (the triangle centres it
-        shares with the new camera), the distinct cells they hold in its image, and the
-        distinct cells they hold in the new camera's image (`cell_new`: one per triangle of
-        `tris`). Compacts the triangles' runs to the pairs of open cameras."""
+        (n_cams,) bool): (m,) int64 the cameras with at least `min_count` (>= 1) of them (the
+        triangle centres they share with the new camera) and, for each, (m,) int64 the distinct
+        cells these centres hold in its image and in the new camera's image (`cell_new`: one
+        per triangle of `tris`). Compacts the triangles' runs to the pairs of open cameras."""
         width = 1 << self.shift
         open_key = np.repeat(open_cam, width)  # (n_cams << shift,) the key's camera is open
         seen_own = np.zeros(self.n_cams * width, dtype=bool)
@@ -135,9 +135,9 @@ class _OpenPairs:
             seen_own[index] = True
             seen_new[(index & high) | np.repeat(cell_new[a:b], n_kept)] = True
             count += np.bincount(index >> self.shift, minlength=self.n_cams)
-        per_cam = (self.n_cams, width)
-        own = np.count_nonzero(seen_own.reshape(per_cam), axis=1)
-        return count, own, np.count_nonzero(seen_new.reshape(per_cam), axis=1)
+        cams = np.flatnonzero(count >= min_count)
+        own = np.count_nonzero(seen_own.reshape(self.n_cams, width)[cams], axis=1)
+        return cams, own, np.count_nonzero(seen_new.reshape(self.n_cams, width)[cams], axis=1)
 
 
 class _Support:
@@ -177,9 +177,8 @@ def _overlap_with_new(
     their cells in c's image) that they see: (m,) the cameras sharing at least `min_shared`
     (and one) centres with c, and (m,) their overlap; every other camera's is 0. `cells_seen`
     (n_cams,): cells each camera's centres occupy."""
-    count, in_other, in_new = open_pairs.overlap_cells(tris, open_cam, cell_new)
-    cams = np.flatnonzero(count >= max(min_shared, 1))
-    return cams, np.minimum(in_other[cams] / cells_seen[cams], in_new[cams] / cells_seen[c])
+    cams, in_other, in_new = open_pairs.overlap_cells(tris, open_cam, cell_new, max(min_shared, 1))
+    return cams, np.minimum(in_other / cells_seen[cams], in_new / cells_seen[c])
 
 
 def monte_carlo_threshold(

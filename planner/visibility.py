@@ -356,17 +356,15 @@ def _occlude(
     cast: none for the triangles with free cones, nor for the cameras within the free angle of
     the others (`cones.free_angles`)."""
     cast = ok if scene.free is None else ok & ~np.take(scene.free, sub)[None, :]
+    if scene.free_cos2 is not None:
+        # within the free angle: along >= cos(free angle) dist (along > 0 for every tested
+        # pair); a NaN product (inf * 0) casts the ray. Dense (c, m), contiguous: cheaper than
+        # gathering the tested pairs' values (the same float32 products)
+        within = np.greater_equal(along * along, np.take(scene.free_cos2, sub)[None, :] * dist2)
+        cast = np.logical_and(cast, ~within, out=None if cast is ok else cast)
     flat = np.flatnonzero(cast)
     ci = flat // len(sub)
     ti = np.take(sub, flat - ci * len(sub))
-    if scene.free_cos2 is not None:
-        # within the free angle: along >= cos(free angle) dist (along > 0 for every tested
-        # pair); a NaN product (inf * 0) casts the ray
-        a = np.take(along, flat)
-        a *= a
-        ray = np.flatnonzero(~(a >= np.take(scene.free_cos2, ti) * np.take(dist2, flat)))
-        if len(ray) < len(flat):
-            flat, ci, ti = np.take(flat, ray), np.take(ci, ray), np.take(ti, ray)
     # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)

@@ -58,19 +58,22 @@ def test_open_pairs_count_the_shared_cells_of_open_cameras(grid) -> None:
         h.cells_seen, _plain_cells(h.cams(every), h.cells(every), h.n_cams)
     )
     open_cam = np.ones(h.n_cams, dtype=bool)
-    for _ in range(40):
+    for i in range(40):
         open_cam &= rng.random(h.n_cams) > 0.08  # cameras only close
         tris = np.sort(rng.choice(h.n_tris, rng.integers(0, 80), replace=False))
-        count, own, new = index.overlap_cells(tris, open_cam, cell_of_new[tris])
+        min_count = (1, 3)[i % 2]
+        cams, own, new = index.overlap_cells(tris, open_cam, cell_of_new[tris], min_count)
         kept = _shared(h, tris, open_cam)
-        cams = h.cams(kept)
-        np.testing.assert_array_equal(count, np.bincount(cams, minlength=h.n_cams))
-        np.testing.assert_array_equal(own, _plain_cells(cams, h.cells(kept), h.n_cams))
+        kept_cams = h.cams(kept)
+        count = np.bincount(kept_cams, minlength=h.n_cams)
+        np.testing.assert_array_equal(cams, np.flatnonzero(count >= min_count))
+        plain_own = _plain_cells(kept_cams, h.cells(kept), h.n_cams)
+        np.testing.assert_array_equal(own, plain_own[cams])
         in_new = cell_of_new[h.tri_bin_of(kept)[0]]
-        np.testing.assert_array_equal(new, _plain_cells(cams, in_new, h.n_cams))
+        np.testing.assert_array_equal(new, _plain_cells(kept_cams, in_new, h.n_cams)[cams])
     assert not open_cam.all()
     everything = np.arange(h.n_tris)  # once read, each run holds its open cameras' pairs
-    index.overlap_cells(everything, open_cam, cell_of_new)
+    index.overlap_cells(everything, open_cam, cell_of_new, 1)
     kept = _shared(h, everything, open_cam)
     np.testing.assert_array_equal(
         index.end - index.start, np.bincount(h.tri_bin_of(kept)[0], minlength=h.n_tris)
@@ -89,10 +92,10 @@ def test_open_pairs_keep_wide_camera_indices() -> None:
     open_cam = np.ones(h.n_cams, dtype=bool)
     open_cam[70_000:70_020] = False
     tris = np.arange(0, 200, 3)
-    count, _, _ = index.overlap_cells(tris, open_cam, np.zeros(len(tris), dtype=np.uint8))
+    cams, _, _ = index.overlap_cells(tris, open_cam, np.zeros(len(tris), dtype=np.uint8), 1)
     kept = _shared(h, tris, open_cam)
-    np.testing.assert_array_equal(count, np.bincount(h.cams(kept), minlength=h.n_cams))
-    assert count[:70_020].sum() == 0 and count.sum() > 0
+    np.testing.assert_array_equal(cams, np.unique(h.cams(kept)))
+    assert cams.min() >= 70_020
 
 
 def _plain_overlap(h, shared, cell_in_new, cells_seen, c, min_shared):
