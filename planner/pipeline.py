@@ -24,7 +24,7 @@ import numpy as np
 import trimesh
 
 from pnd_fly.errors import InputError, PlanningError
-from pnd_fly.planner import budget, clustering, cones, jobs, selection, visibility
+from pnd_fly.planner import budget, clustering, cones, jobs, matchgraph, selection, visibility
 from pnd_fly.planner import candidates as cand
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera
@@ -32,10 +32,9 @@ from pnd_fly.planner.orbit import plan_orbit_layout
 from pnd_fly.planner.orientation import (
     R_world_from_cam_from_yaw_pitch,
     pitch_for_near_ground,
-    yaw_pitch_from_R,
 )
 from pnd_fly.planner.raycast import RayCaster
-from pnd_fly.planner.viewpoints import Viewpoint
+from pnd_fly.planner.viewpoints import Viewpoint, viewpoints_from_poses
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +87,9 @@ class PlanParams:
     # ground, seen from few directions, is the least accurate part of the model); only on a
     # building no taller than it is wide (`_turns_near_ground`); None: the candidates' pitch
     far_ground_m: float | None = 25.0
+    # joined network (departure, README): where the predicted match graph of the selected views
+    # (`planner.matchgraph`) has several parts, add the fewest orbit views that join them
+    join_parts: bool = True
 
     def validate(self) -> None:
         checks = [
@@ -262,19 +264,7 @@ def plan_viewpoints(
                 params.orbit_overlap,
                 views=params.views,
             )
-        pos, R = layout.positions_local_m, layout.R_world_from_cam
-        yaw, pitch = yaw_pitch_from_R(R)
-        vps = [
-            Viewpoint(
-                i,
-                tuple(map(float, pos[i])),
-                tuple(map(tuple, R[i])),
-                float(np.degrees(yaw[i])),
-                float(np.degrees(pitch[i])),
-                -1,
-            )
-            for i in range(len(pos))
-        ]
+        vps = viewpoints_from_poses(layout.positions_local_m, layout.R_world_from_cam, 0)
         summary = {"method": "orbit", "selected": len(vps), "orbit": layout.summary()}
         return vps, {**summary, "stage_seconds": timer.seconds}
     if method != "hoppe2012":
@@ -412,11 +402,7 @@ def _plan_hoppe(
         del reduced
     with timer.stage("selection"):
         sel = _select(h, c, camera, params, n_fixed, progress)
-    pitch_before = c.pitch_rad[sel.selected]
-    if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
-        c = _near_ground(c, sel.selected, camera, ground_z, params.far_ground_m)
-    n_turned = int(np.count_nonzero(c.pitch_rad[sel.selected] != pitch_before))
-    vps = _viewpoints(c, sel.selected, h.cam_hist_count)
+    vps, finish = _finish(mesh, caster, camera, params, c, sel.selected, h.cam_hist_count, timer)
     counts = {
         "faces_in": len(mesh.faces),
         "max_edge_m": l_max,
@@ -437,9 +423,8 @@ def _plan_hoppe(
         # for them (none where the triangle's viewing cone is free)
         "segments_tested": n_rays + c.n_total,
         "rays_cast": n_cast + c.n_total,
-        "pitched_down_for_near_ground": n_turned,
     }
-    summary = {"method": "hoppe2012", **counts, **_selection_summary(sel, n_tris)}
+    summary = {"method": "hoppe2012", **counts, **selection.summary(sel, n_tris), **finish}
     summary["stage_seconds"] = timer.seconds
     return vps, summary
 
@@ -533,6 +518,62 @@ def _near_ground(
     return dataclasses.replace(c, pitch_rad=pitch, R_world_from_cam=R)
 
 
+def _finish(
+    mesh: trimesh.Trimesh,
+    caster: RayCaster,
+    camera: Camera,
+    params: PlanParams,
+    c: cand.Candidates,
+    k: np.ndarray,
+    support0: np.ndarray,
+    timer: StageTimer,
+) -> tuple[list[Viewpoint], dict[str, int]]:
+    """The selected candidates `k` as viewpoints, pitched for near ground, then the orbit views
+    that join their predicted match graph; with a view cap (`params.views`) the greedy choice's
+    last views make room for them. Returns the viewpoints and their summary figures."""
+    ground_z = float(params.ground_z_m)  # type: ignore[arg-type]
+    pitch_before = c.pitch_rad[k]
+    if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
+        c = _near_ground(c, k, camera, ground_z, params.far_ground_m)
+    n_turned = int(np.count_nonzero(c.pitch_rad[k] != pitch_before))
+    with timer.stage("match graph"):
+        joined = _join(mesh, caster, camera, params, c, k)
+    n_join = len(joined.positions_local_m)
+    if params.views is not None and len(k) + n_join > params.views:
+        k = k[: params.views - n_join]  # n_join < params.views (`_join`)
+    vps = _viewpoints(c, k, support0)
+    vps += viewpoints_from_poses(joined.positions_local_m, joined.R_world_from_cam, len(vps))
+    return vps, {
+        "pitched_down_for_near_ground": n_turned,
+        "match_graph_parts": joined.parts_before,
+        "joining_views": n_join,
+        "match_graph_parts_joined": joined.parts_after,
+        "selected": len(vps),
+    }
+
+
+def _join(
+    mesh: trimesh.Trimesh,
+    caster: RayCaster,
+    camera: Camera,
+    params: PlanParams,
+    c: cand.Candidates,
+    k: np.ndarray,
+) -> matchgraph.Joined:
+    """The orbit views that join the predicted match graph of the selected candidates `k`
+    (`matchgraph.join`); none with `params.join_parts` off or when they would not fit under
+    the view cap."""
+    if not params.join_parts:
+        return matchgraph.Joined.none(0)
+    joined = matchgraph.join(
+        mesh, caster, camera, c.positions[k], c.R_world_from_cam[k], params.ground_z_m or 0.0,
+        (params.gsd_m, params.margin_m, params.min_height_m, params.orbit_overlap),
+    )  # fmt: skip
+    if params.views is not None and len(joined.positions_local_m) >= params.views:
+        return matchgraph.Joined.none(joined.parts_before)
+    return joined
+
+
 def _viewpoints(c: cand.Candidates, k: np.ndarray, support0: np.ndarray) -> list[Viewpoint]:
     """The selected candidates `k` as viewpoints (ids in selection order)."""
     return [
@@ -548,31 +589,3 @@ def _viewpoints(c: cand.Candidates, k: np.ndarray, support0: np.ndarray) -> list
         )
         for i, j in enumerate(k)
     ]
-
-
-def _selection_summary(sel: selection.Selection, n_tris: int) -> dict[str, Any]:
-    """The selection's figures for the plan summary."""
-    rec = sel.reconstructed
-    n_recable = int(sel.reconstructable.sum())
-    return {
-        "reconstructable_triangles": n_recable,
-        "selected": len(sel.selected),
-        "reconstructed_pct": round(
-            100.0 * np.count_nonzero(rec[sel.reconstructable]) / max(n_recable, 1), 2
-        ),
-        "reconstructed_all_pct": round(100.0 * np.count_nonzero(rec) / n_tris, 2),
-        "reconstructed_by_condition1_pct": round(
-            100.0 * np.count_nonzero(rec == 1) / max(n_recable, 1), 2
-        ),
-        "reconstructed_by_condition2_pct": round(
-            100.0 * np.count_nonzero(rec == 2) / max(n_recable, 1), 2
-        ),
-        "reconstructed_by_condition3_pct": round(
-            100.0 * np.count_nonzero(rec == 3) / max(n_recable, 1), 2
-        ),
-        "min_overlap_with_earlier": round(
-            float(np.nanmin(sel.overlap_with_earlier, initial=1.0)), 4
-        ),
-        "image_blocks": int(sel.block.max(initial=0)) + 1,
-        "stop_reason": sel.stop_reason,
-    }

@@ -49,6 +49,7 @@ import itertools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -376,3 +377,31 @@ def select_views(
         block=np.array(blocks, dtype=np.int64),
         stop_reason=stop,
     )
+
+
+def summary(sel: Selection, n_tris: int) -> dict[str, Any]:
+    """The selection's figures for the plan summary."""
+    rec = sel.reconstructed
+    n_recable = int(sel.reconstructable.sum())
+    return {
+        "reconstructable_triangles": n_recable,
+        "selected": len(sel.selected),
+        "reconstructed_pct": round(
+            100.0 * np.count_nonzero(rec[sel.reconstructable]) / max(n_recable, 1), 2
+        ),
+        "reconstructed_all_pct": round(100.0 * np.count_nonzero(rec) / n_tris, 2),
+        "reconstructed_by_condition1_pct": round(
+            100.0 * np.count_nonzero(rec == 1) / max(n_recable, 1), 2
+        ),
+        "reconstructed_by_condition2_pct": round(
+            100.0 * np.count_nonzero(rec == 2) / max(n_recable, 1), 2
+        ),
+        "reconstructed_by_condition3_pct": round(
+            100.0 * np.count_nonzero(rec == 3) / max(n_recable, 1), 2
+        ),
+        "min_overlap_with_earlier": round(
+            float(np.nanmin(sel.overlap_with_earlier, initial=1.0)), 4
+        ),
+        "image_blocks": int(sel.block.max(initial=0)) + 1,
+        "stop_reason": sel.stop_reason,
+    }

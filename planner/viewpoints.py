@@ -21,6 +21,7 @@ from pnd_fly.errors import InputError
 from pnd_fly.georef import Georef
 from pnd_fly.jsonfile import read_versioned, require_keys, write_json_atomic
 from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.orientation import yaw_pitch_from_R
 
 FORMAT = "pnd-fly-viewpoints"
 VERSION = 1
@@ -111,6 +112,23 @@ class Viewpoint:
         if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-4):
             raise InputError(f"{what}: R_world_from_cam is not a rotation", path)
         return vp
+
+
+def viewpoints_from_poses(pos: np.ndarray, R: np.ndarray, first_id: int) -> list[Viewpoint]:
+    """Views of no triangle (-1: an orbit's) at positions (n, 3) with R_world_from_cam
+    (n, 3, 3) as viewpoints, ids from `first_id`."""
+    yaw, pitch = yaw_pitch_from_R(R)
+    return [
+        Viewpoint(
+            first_id + i,
+            (float(pos[i, 0]), float(pos[i, 1]), float(pos[i, 2])),
+            tuple(map(tuple, R[i])),
+            float(np.degrees(yaw[i])),
+            float(np.degrees(pitch[i])),
+            -1,
+        )
+        for i in range(len(pos))
+    ]
 
 
 @dataclass(frozen=True)

@@ -299,7 +299,9 @@ def test_seeded_selection_starts_with_the_orbit_and_fills_the_rest():
 
     m, _ = meshmod.validate_mesh(small_building())
     cam = load_camera("lx3")
-    params = PlanParams(gsd_m=0.012, skeleton_overlap=0.3, target=0.999, far_ground_m=None)
+    params = PlanParams(
+        gsd_m=0.012, skeleton_overlap=0.3, target=0.999, far_ground_m=None, join_parts=False
+    )
     vps, summary = plan_viewpoints(m, cam, params)
     ring = plan_orbit_layout(m, cam, 0.012, 3.0, 2.0, 0.3)
     k = len(ring.positions_local_m)

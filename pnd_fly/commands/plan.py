@@ -188,6 +188,12 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         "edge meets the ground within M m (horizontal: the far ground is the least accurate part "
         "of a model; default %(default)s; 0: off)",
     )
+    parser.add_argument(
+        "--no-join",
+        action="store_true",
+        help="do not add the orbit views that join the parts of the plan's predicted match "
+        "graph (images SIFT would not match across; default: join them)",
+    )
 
 
 def params_from_args(args: argparse.Namespace) -> PlanParams:
@@ -217,6 +223,7 @@ def params_from_args(args: argparse.Namespace) -> PlanParams:
         min_views=args.min_views,
         skeleton_overlap=args.skeleton,
         far_ground_m=None if args.far_ground == 0 else args.far_ground,
+        join_parts=not args.no_join,
     )
     if args.oblique:
         params = replace(params, oblique_deg=(15.0, 30.0), max_pitch_deg=0.0)

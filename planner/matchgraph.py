@@ -1,0 +1,356 @@
+"""The predicted match graph of a set of views, and the orbit views that join its parts
+(departure from the paper, README "Joined image network").
+
+Which image pairs will SIFT match? Not simply the ones that see common surface: on a box, the
+fronto-parallel views of one wall and of the next see the corner between them, yet match with
+0-200 inliers (measured from COLMAP's database), and the plan falls apart into one model per
+wall. What decides is the local *affine distortion* between the two images of the shared
+surface. For each view and surface triangle, J (2 x 2) maps the triangle's in-plane
+coordinates to image pixels (the pinhole's derivative at the triangle centre); between views
+a and b the surface is mapped by J_b J_a^-1, and its *transition tilt* (the ratio of its
+singular values; 1 for two fronto-parallel views wherever they stand) measures the distortion
+that SIFT, invariant to rotation and scale only, has to survive.
+
+A pair is predicted to match when the surface the two views share at a transition tilt of at
+most `MAX_TILT` covers at least `MIN_SHARE` of both images (pixel area). The surface is the
+mesh subdivided to `SURFACE_EDGE_M` plus the ground around it out to `GROUND_EXTENT_M`: the
+ground gives features too (the near-ground rule relies on it). Calibrated on the COLMAP
+databases of two SfM checks (bench/bench_quality.py renders, 1200 x 900, SIFT): `block`
+(158 matched pairs) and `eaves` (243): of the pairs with < 30 inliers none reaches a share of
+0.02 at a tilt of 1.5; of those with >= 300 inliers, 90 % reach 0.05 (the rest 0.03-0.05); the
+predicted parts at (1.5, 0.05) are the five groups COLMAP matched on `block` (one per wall,
+the roof) and one part on `eaves`, as COLMAP found.
+
+`bridge` then adds, where the graph of the plan's views has several parts, the fewest views of
+the orbit (`planner.orbit`, which is a matched chain by construction: neighbours on a ring a
+few degrees apart) that join them: node-weighted shortest paths from the largest part.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from pnd_fly.planner import visibility
+from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.orbit import plan_orbit_layout
+from pnd_fly.planner.raycast import RayCaster
+
+MAX_TILT = 1.5  # transition tilt SIFT is trusted to survive
+MIN_SHARE = 0.05  # share of both images the matchable shared surface must cover
+SURFACE_EDGE_M = 1.0  # the surface samples: the mesh subdivided to this edge length
+GROUND_EXTENT_M = 40.0  # the ground beyond the mesh's bounds on every side
+GROUND_CELL_M = 2.0
+MAX_ANGLE_DEG = 80.0  # surface seen more obliquely than this from a view gives no features
+MAX_DEPTH_FACTOR = 4.0  # surface farther than this many viewing distances is ignored
+
+
+@dataclass(frozen=True)
+class Surface:
+    """Surface samples: triangle centres, unit normals, areas (m2) and an in-plane basis."""
+
+    centres: np.ndarray  # (m, 3) local
+    normals: np.ndarray  # (m, 3)
+    areas: np.ndarray  # (m,)
+    basis: np.ndarray  # (m, 3, 2) two unit tangents per triangle
+
+    @classmethod
+    def of(cls, mesh: trimesh.Trimesh, ground_z_m: float) -> Surface:
+        """The mesh subdivided to `SURFACE_EDGE_M`, plus a ground square at `ground_z_m`."""
+        v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, SURFACE_EDGE_M)
+        lo = mesh.bounds[0, :2] - GROUND_EXTENT_M
+        hi = mesh.bounds[1, :2] + GROUND_EXTENT_M
+        n = np.maximum(np.ceil((hi - lo) / GROUND_CELL_M).astype(int), 1)
+        gx, gy = np.meshgrid(
+            np.linspace(lo[0], hi[0], n[0] + 1), np.linspace(lo[1], hi[1], n[1] + 1)
+        )
+        gv = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, ground_z_m)])
+        k = (np.arange(n[1])[:, None] * (n[0] + 1) + np.arange(n[0])[None, :]).ravel()
+        quads = np.column_stack([k, k + 1, k + n[0] + 2, k + n[0] + 1])
+        gf = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]) + len(v)
+        both = trimesh.Trimesh(np.concatenate([v, gv]), np.concatenate([f, gf]), process=False)
+        both.update_faces(both.area_faces > 1e-9)  # degenerate slivers have no normal
+        normals = both.face_normals
+        ref = np.where(np.abs(normals[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+        e1 = np.cross(ref, normals)
+        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+        e2 = np.cross(normals, e1)
+        return cls(both.triangles_center, normals, both.area_faces, np.stack([e1, e2], axis=2))
+
+
+def image_jacobians(
+    pairs: visibility.Pairs, R_world_from_cam: np.ndarray, basis: np.ndarray, camera: Camera
+) -> np.ndarray:
+    """(p, 2, 2) pixels per metre of the surface's in-plane coordinates, per (view, triangle)
+    pair: the derivative of the pinhole projection at the triangle centre."""
+    z = pairs.depth_m.astype(float)
+    x = (pairs.u_px - camera.cx_px) / camera.fx_px  # x / z
+    y = (pairs.v_px - camera.cy_px) / camera.fy_px
+    proj = np.zeros((len(z), 2, 3))
+    proj[:, 0, 0] = camera.fx_px
+    proj[:, 1, 1] = camera.fy_px
+    proj[:, 0, 2] = -camera.fx_px * x
+    proj[:, 1, 2] = -camera.fy_px * y
+    proj /= z[:, None, None]
+    tangents_cam = np.einsum("pji,pjk->pik", R_world_from_cam[pairs.cam], basis[pairs.tri])
+    return proj @ tangents_cam
+
+
+def _tilt_sum(Ja: np.ndarray, Jb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of the squared entries and |det| of M = Jb adj(Ja), elementwise over (q, 2, 2)
+    stacks (adj(Ja) = det(Ja) Ja^-1: the same singular value ratio as Jb Ja^-1)."""
+    a, b, c, d = Ja[:, 0, 0], Ja[:, 0, 1], Ja[:, 1, 0], Ja[:, 1, 1]
+    m00 = Jb[:, 0, 0] * d - Jb[:, 0, 1] * c
+    m01 = Jb[:, 0, 1] * a - Jb[:, 0, 0] * b
+    m10 = Jb[:, 1, 0] * d - Jb[:, 1, 1] * c
+    m11 = Jb[:, 1, 1] * a - Jb[:, 1, 0] * b
+    return m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11, np.abs(m00 * m11 - m01 * m10)
+
+
+def transition_tilt(Ja: np.ndarray, Jb: np.ndarray) -> np.ndarray:
+    """(q,) ratio of the singular values of Jb Ja^-1 (inf where a view sees the surface
+    edge-on): 1 when the two images of the surface differ by a similarity. With
+    q = |M|_F^2 / |det M| = tau + 1 / tau."""
+    s, det = _tilt_sum(Ja, Jb)
+    q = np.divide(s, det, out=np.full_like(s, np.inf), where=det > 0)
+    return np.where(np.isfinite(q), (q + np.sqrt(np.maximum(q * q - 4.0, 0.0))) / 2.0, np.inf)
+
+
+def _within_tilt(Ja: np.ndarray, Jb: np.ndarray, max_tilt: float) -> np.ndarray:
+    """(q,) bool: transition_tilt(Ja, Jb) <= max_tilt, without the square root."""
+    s, det = _tilt_sum(Ja, Jb)
+    return (det > 0) & (s <= (max_tilt + 1.0 / max_tilt) * det)
+
+
+def _pair_instances(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (a, b), a < b, of the entries of `tri` (sorted) that share a triangle."""
+    end = np.searchsorted(tri, tri, side="right")
+    after = end - np.arange(len(tri)) - 1
+    a = np.repeat(np.arange(len(tri)), after)
+    offset = np.arange(len(a)) - np.repeat(np.cumsum(after) - after, after)
+    return a, a + 1 + offset
+
+
+def _chunks(tri: np.ndarray, max_instances: int) -> list[tuple[int, int]]:
+    """Entry ranges of `tri` (sorted), on triangle boundaries, of at most about
+    `max_instances` pair instances each (a triangle seen by more views is one range)."""
+    first = np.flatnonzero(np.r_[True, tri[1:] != tri[:-1]])
+    count = np.diff(np.r_[first, len(tri)])
+    total = np.cumsum(count * (count - 1) // 2)
+    cuts = np.searchsorted(total, np.arange(max_instances, total[-1], max_instances), "right")
+    bounds = np.unique(np.r_[0, first[np.minimum(cuts, len(first) - 1)], len(tri)])
+    return list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
+
+
+def surface_pairs(
+    caster: RayCaster,
+    surface: Surface,
+    positions: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    camera: Camera,
+    distance_m: float,
+) -> visibility.Pairs:
+    """The (view, surface triangle) pairs that can give features: in the image, unoccluded, at
+    up to `MAX_ANGLE_DEG` from the normal and `MAX_DEPTH_FACTOR` viewing distances."""
+    return visibility.visible_pairs(
+        caster,
+        surface.centres,
+        surface.normals,
+        positions,
+        R_world_from_cam,
+        camera,
+        math.radians(MAX_ANGLE_DEG),
+        MAX_DEPTH_FACTOR * distance_m / camera.fx_px,
+    )
+
+
+def image_areas(
+    pairs: visibility.Pairs,
+    surface: Surface,
+    R_world_from_cam: np.ndarray,
+    camera: Camera,
+    max_tilt: float = MAX_TILT,
+    known: np.ndarray | None = None,
+    max_instances: int = 2_000_000,
+) -> np.ndarray:
+    """(n, n), n = len(R_world_from_cam): [i, j] the pixel area in image i of the surface views
+    i and j both see (`pairs`, `surface_pairs`) at a transition tilt of at most `max_tilt`.
+    `known` (k, k): these areas for the first k views, already counted (their instances are
+    skipped). The (view, view, triangle) instances are taken `max_instances` at a time
+    (memory); those whose views' own tilts (1 / cos of the angle to the normal) differ by more
+    than `max_tilt` are dropped first (the transition tilt is at least their ratio)."""
+    n, k = len(R_world_from_cam), 0 if known is None else len(known)
+    image_px = np.zeros((n, n))
+    if known is not None:
+        image_px[:k, :k] = known
+    if len(pairs) == 0:
+        return image_px
+    order = np.argsort(pairs.tri, kind="stable")
+    cam, tri = pairs.cam[order].astype(np.int64), pairs.tri[order].astype(np.int64)
+    J = image_jacobians(pairs, R_world_from_cam, surface.basis, camera)[order].astype(np.float32)
+    px = surface.areas[tri] * np.abs(J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0])
+    log_tilt = -np.log(np.maximum(pairs.cos_angle[order], np.float32(1e-6)))
+    for e0, e1 in _chunks(tri, max_instances):
+        a, b = _pair_instances(tri[e0:e1])
+        a, b = a + e0, b + e0
+        keep = np.abs(log_tilt[a] - log_tilt[b]) <= math.log(max_tilt)
+        if k:
+            keep &= (cam[a] >= k) | (cam[b] >= k)
+        a, b = a[keep], b[keep]
+        ok = _within_tilt(J[a], J[b], max_tilt)
+        a, b = a[ok], b[ok]
+        key = cam[a] * n + cam[b]  # px in image cam[a] of pair (cam[a], cam[b]), and in cam[b]
+        image_px += np.bincount(key, weights=px[a], minlength=n * n).reshape(n, n)
+        image_px += np.bincount(key, weights=px[b], minlength=n * n).reshape(n, n).T
+    return image_px
+
+
+def shares_of(image_px: np.ndarray, camera: Camera) -> np.ndarray:
+    """(n, n) symmetric: the smaller share of the two images that `image_areas` covers."""
+    both = np.minimum(image_px, image_px.T) / float(camera.width_px * camera.height_px)
+    np.fill_diagonal(both, 0.0)
+    return both
+
+
+def match_shares(
+    pairs: visibility.Pairs,
+    surface: Surface,
+    R_world_from_cam: np.ndarray,
+    camera: Camera,
+    max_tilt: float = MAX_TILT,
+) -> np.ndarray:
+    """(n, n): the smaller share of the two images covered by the surface both views see at
+    a transition tilt of at most `max_tilt` (`image_areas`, `shares_of`)."""
+    return shares_of(image_areas(pairs, surface, R_world_from_cam, camera, max_tilt), camera)
+
+
+def supported(edges: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """(n, n) bool: the edges between `members` (n,) bool that a third member matches at both
+    ends. Incremental SfM adds an image through points already triangulated, which needs two
+    registered images that match each other and the new one: an edge without such a third
+    image joins nothing (measured: on `block` a wall's five views matched a registered corner
+    view with 457-912 inliers and a roof-edge view with 174-330, and none of them registered)."""
+    e = edges & members[:, None] & members[None, :]
+    m = e.astype(np.float32)
+    return e & ((m @ m) > 0)
+
+
+def parts(edges: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+    """(n,) part label of each view: the components of the `supported` edges among `members`
+    (default all); a view outside them is a part of its own."""
+    members = np.ones(len(edges), dtype=bool) if members is None else members
+    return connected_components(csr_matrix(supported(edges, members)), directed=False)[1]
+
+
+def n_parts(edges: np.ndarray, members: np.ndarray) -> int:
+    """The number of parts among `members`."""
+    return len(np.unique(parts(edges, members)[members]))
+
+
+def _path(graph: csr_matrix, in_net: np.ndarray, label: np.ndarray, main: int) -> list[int]:
+    """The nodes of the cheapest path (`graph`: the cost of entering a node) from part `main`
+    to the nearest node of another part; [] when none is reachable."""
+    sources = np.flatnonzero(in_net & (label == main))
+    dist, pred, _ = dijkstra(graph, indices=sources, min_only=True, return_predecessors=True)
+    targets = np.flatnonzero(in_net & (label != main) & np.isfinite(dist))
+    if len(targets) == 0:
+        return []
+    node, path = int(targets[np.argmin(dist[targets])]), []
+    while node >= 0:
+        path.append(node)
+        if in_net[node] and label[node] == main:
+            break
+        node = int(pred[node])
+    return path[::-1]
+
+
+def bridge(shares: np.ndarray, n_plan: int, min_share: float = MIN_SHARE) -> np.ndarray:
+    """Indices (>= n_plan) of the pool views (the views after the first `n_plan`) that join
+    the plan's views into one part (`parts`) of the graph `shares` (n, n) >= `min_share`, few
+    first: repeatedly the shortest path, counted in pool views, from the largest part to the
+    nearest other one, then for each step of it that no view of the network supports
+    (`supported`), the pool view that matches both ends best. Parts no pool path reaches stay
+    apart."""
+    edges = shares >= min_share
+    n = len(edges)
+    cost = np.where(np.arange(n) < n_plan, 1e-6, 1.0)  # entering a pool view costs one
+    graph = csr_matrix(edges * cost[None, :])
+    in_net = np.arange(n) < n_plan
+    for _ in range(n):
+        label = parts(edges, in_net)
+        net_labels, sizes = np.unique(label[in_net], return_counts=True)
+        if len(net_labels) <= 1:
+            break
+        path = _path(graph, in_net, label, int(net_labels[np.argmax(sizes)]))
+        before = in_net.copy()
+        in_net[path] = True
+        for u, v in itertools.pairwise(path):
+            common = edges[u] & edges[v]
+            if not (common & in_net).any() and (common & ~in_net).any():
+                both = np.where(common & ~in_net, np.minimum(shares[u], shares[v]), -1.0)
+                in_net[int(np.argmax(both))] = True
+        if n_parts(edges, in_net) >= len(net_labels):
+            in_net = before  # the path joins nothing: no pool view can join what is left
+            break
+    return np.flatnonzero(in_net[n_plan:]) + n_plan
+
+
+@dataclass(frozen=True)
+class Joined:
+    """The orbit views `join` adds, and the predicted parts before and after."""
+
+    positions_local_m: np.ndarray  # (a, 3)
+    R_world_from_cam: np.ndarray  # (a, 3, 3)
+    parts_before: int
+    parts_after: int
+
+    @classmethod
+    def none(cls, parts: int) -> Joined:
+        """No view added to a graph of `parts` parts."""
+        return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), parts, parts)
+
+
+def join(
+    mesh: trimesh.Trimesh,
+    caster: RayCaster,
+    camera: Camera,
+    positions: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    ground_z_m: float,
+    orbit: tuple[float, float, float, float],
+) -> Joined:
+    """The views of the orbit (`planner.orbit.plan_orbit_layout` at `orbit` = (gsd, margin,
+    min height, front overlap); built only when the plan's predicted match graph has several
+    parts) that join the plan's views at `positions` (n, 3), `R_world_from_cam` (`bridge`)."""
+    gsd_m, margin_m, min_height_m, overlap = orbit
+    distance_m = camera.distance_for_gsd(gsd_m)
+    surface = Surface.of(mesh, ground_z_m)
+    plan = surface_pairs(caster, surface, positions, R_world_from_cam, camera, distance_m)
+    plan_px = image_areas(plan, surface, R_world_from_cam, camera)
+    edges = shares_of(plan_px, camera) >= MIN_SHARE
+    n_before = n_parts(edges, np.ones(len(edges), dtype=bool))
+    if n_before <= 1:
+        return Joined.none(n_before)
+    layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
+    pool_pos, pool_R = layout.positions_local_m, layout.R_world_from_cam
+    pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
+    n = len(positions)
+    both = visibility.Pairs(
+        *(np.concatenate([getattr(plan, f), getattr(pool, f)]) for f in _PAIR_FIELDS)
+    )
+    both.cam[len(plan) :] += n
+    R = np.concatenate([R_world_from_cam, pool_R])
+    shares = shares_of(image_areas(both, surface, R, camera, known=plan_px), camera)
+    edges = shares >= MIN_SHARE
+    add = bridge(shares, n)
+    n_after = n_parts(edges, np.isin(np.arange(len(edges)), np.r_[np.arange(n), add]))
+    return Joined(pool_pos[add - n], pool_R[add - n], n_before, n_after)
+
+
+_PAIR_FIELDS = ("cam", "tri", "cos_angle", "u_px", "v_px", "depth_m")
