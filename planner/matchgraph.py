@@ -15,15 +15,18 @@ A pair is predicted to match when the surface the two views share at a transitio
 most `MAX_TILT` covers at least `MIN_SHARE` of both images (pixel area). The surface is the
 mesh subdivided to `SURFACE_EDGE_M` plus the ground around it out to `GROUND_EXTENT_M`: the
 ground gives features too (the near-ground rule relies on it). Calibrated on the COLMAP
-databases of two SfM checks (bench/bench_quality.py renders, 1200 x 900, SIFT): `block`
-(158 matched pairs) and `eaves` (243): of the pairs with < 30 inliers none reaches a share of
-0.02 at a tilt of 1.5; of those with >= 300 inliers, 90 % reach 0.05 (the rest 0.03-0.05); the
-predicted parts at (1.5, 0.05) are the five groups COLMAP matched on `block` (one per wall,
-the roof) and one part on `eaves`, as COLMAP found.
+databases of two SfM checks (bench/bench_quality.py renders, SIFT): `block` (157 matched
+pairs of 703) and `eaves` (254 of 741): no pair with < 30 inliers reaches a share of 0.012 at
+a tilt of 1.5; of the pairs with >= 300 inliers 96 % and 99 % reach 0.05 (all reach 0.04), and
+no pair with < 100 inliers does; the parts predicted at (1.5, 0.05) are the five groups COLMAP
+matched on `block` (one per wall, with its corner views, and the roof) and one on `eaves`.
 
-`bridge` then adds, where the graph of the plan's views has several parts, the fewest views of
-the orbit (`planner.orbit`, which is a matched chain by construction: neighbours on a ring a
-few degrees apart) that join them: node-weighted shortest paths from the largest part.
+`bridge` then adds, where the graph of the plan's views has several parts (connected
+components), the orbit views (`planner.orbit`: a matched chain by construction, neighbours on
+a ring a few degrees apart) that join them: shortest paths counted in orbit views from the
+largest part, with a second orbit view for each step that no view on the joined side matches
+at both ends. Measured by SfM on `block` (16 x 16 x 15 m, flat roof): the plan's 38 views
+alone register 10 (2 models, 19 % complete); with 9 joining views 47 of 47 (97.9 %).
 """
 
 from __future__ import annotations
@@ -230,75 +233,72 @@ def match_shares(
     return shares_of(image_areas(pairs, surface, R_world_from_cam, camera, max_tilt), camera)
 
 
-def supported(edges: np.ndarray, members: np.ndarray) -> np.ndarray:
-    """(n, n) bool: the edges between `members` (n,) bool that a third member matches at both
-    ends. Incremental SfM adds an image through points already triangulated, which needs two
-    registered images that match each other and the new one: an edge without such a third
-    image joins nothing (measured: on `block` a wall's five views matched a registered corner
-    view with 457-912 inliers and a roof-edge view with 174-330, and none of them registered)."""
-    e = edges & members[:, None] & members[None, :]
-    m = e.astype(np.float32)
-    return e & ((m @ m) > 0)
+def parts(shares: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+    """(n,) part label of each of `members` (default all; others -1): the connected components
+    of the graph `shares` >= `MIN_SHARE` among them, 0 the largest."""
+    members = np.ones(len(shares), dtype=bool) if members is None else members
+    edges = (shares >= MIN_SHARE) & members[:, None] & members[None, :]
+    comp = np.where(members, connected_components(csr_matrix(edges), directed=False)[1], -1)
+    order = np.argsort(-np.bincount(comp[members], minlength=len(shares)), kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return np.where(members, rank[np.maximum(comp, 0)], -1)
 
 
-def parts(edges: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
-    """(n,) part label of each view: the components of the `supported` edges among `members`
-    (default all); a view outside them is a part of its own."""
-    members = np.ones(len(edges), dtype=bool) if members is None else members
-    return connected_components(csr_matrix(supported(edges, members)), directed=False)[1]
-
-
-def n_parts(edges: np.ndarray, members: np.ndarray) -> int:
+def n_parts(shares: np.ndarray, members: np.ndarray) -> int:
     """The number of parts among `members`."""
-    return len(np.unique(parts(edges, members)[members]))
+    return int(parts(shares, members).max(initial=-1)) + 1
 
 
-def _path(graph: csr_matrix, in_net: np.ndarray, label: np.ndarray, main: int) -> list[int]:
-    """The nodes of the cheapest path (`graph`: the cost of entering a node) from part `main`
-    to the nearest node of another part; [] when none is reachable."""
-    sources = np.flatnonzero(in_net & (label == main))
-    dist, pred, _ = dijkstra(graph, indices=sources, min_only=True, return_predecessors=True)
-    targets = np.flatnonzero(in_net & (label != main) & np.isfinite(dist))
+def _path(graph: csr_matrix, net: np.ndarray, main: np.ndarray) -> list[int]:
+    """The nodes of the cheapest path (`graph`: the cost of entering a node) from `main` to the
+    nearest view of the network `net` outside it; [] when none is reachable."""
+    dist, pred, _ = dijkstra(
+        graph, indices=np.flatnonzero(main), min_only=True, return_predecessors=True
+    )
+    targets = np.flatnonzero(net & ~main & np.isfinite(dist))
     if len(targets) == 0:
         return []
     node, path = int(targets[np.argmin(dist[targets])]), []
-    while node >= 0:
+    while not main[node]:
         path.append(node)
-        if in_net[node] and label[node] == main:
-            break
         node = int(pred[node])
-    return path[::-1]
+    return [node, *path[::-1]]
 
 
-def bridge(shares: np.ndarray, n_plan: int, min_share: float = MIN_SHARE) -> np.ndarray:
+def bridge(shares: np.ndarray, n_plan: int) -> np.ndarray:
     """Indices (>= n_plan) of the pool views (the views after the first `n_plan`) that join
-    the plan's views into one part (`parts`) of the graph `shares` (n, n) >= `min_share`, few
-    first: repeatedly the shortest path, counted in pool views, from the largest part to the
-    nearest other one, then for each step of it that no view of the network supports
-    (`supported`), the pool view that matches both ends best. Parts no pool path reaches stay
-    apart."""
-    edges = shares >= min_share
+    the plan's views into one part (`parts`), few first: repeatedly the shortest path, counted
+    in pool views, from the main part to the nearest other one, and for each step of it that
+    no view on the main side matches at both ends, the pool view that matches both ends best.
+    Parts no pool path joins stay apart.
+
+    Why the second view per step: incremental SfM adds an image through points already
+    triangulated, so a lone edge joins little. Measured on `block` with the shortest paths
+    alone: a wall's five views matched a registered corner view (457-912 inliers) and a joining
+    roof-edge view (174-330), two views that do not match each other, and none of the five
+    registered (40 of 45 images); with the second views, 47 of 47."""
+    edges = shares >= MIN_SHARE
     n = len(edges)
     cost = np.where(np.arange(n) < n_plan, 1e-6, 1.0)  # entering a pool view costs one
     graph = csr_matrix(edges * cost[None, :])
-    in_net = np.arange(n) < n_plan
-    for _ in range(n):
-        label = parts(edges, in_net)
-        net_labels, sizes = np.unique(label[in_net], return_counts=True)
-        if len(net_labels) <= 1:
+    net = np.arange(n) < n_plan
+    while (count := n_parts(shares, net)) > 1:
+        before = net.copy()
+        main = parts(shares, net) == 0
+        path = _path(graph, net, main)
+        for x, y in itertools.pairwise(path):
+            net[y] = True
+            common = edges[x] & edges[y]
+            if not (common & main).any():
+                best = np.where(common & ~net, np.minimum(shares[x], shares[y]), -1.0)
+                if best.max() >= MIN_SHARE:
+                    net[int(np.argmax(best))] = True
+            main[y] = True
+        if n_parts(shares, net) >= count:
+            net = before  # the path joins nothing: no pool view joins what is left
             break
-        path = _path(graph, in_net, label, int(net_labels[np.argmax(sizes)]))
-        before = in_net.copy()
-        in_net[path] = True
-        for u, v in itertools.pairwise(path):
-            common = edges[u] & edges[v]
-            if not (common & in_net).any() and (common & ~in_net).any():
-                both = np.where(common & ~in_net, np.minimum(shares[u], shares[v]), -1.0)
-                in_net[int(np.argmax(both))] = True
-        if n_parts(edges, in_net) >= len(net_labels):
-            in_net = before  # the path joins nothing: no pool view can join what is left
-            break
-    return np.flatnonzero(in_net[n_plan:]) + n_plan
+    return np.flatnonzero(net[n_plan:]) + n_plan
 
 
 @dataclass(frozen=True)
@@ -333,8 +333,7 @@ def join(
     surface = Surface.of(mesh, ground_z_m)
     plan = surface_pairs(caster, surface, positions, R_world_from_cam, camera, distance_m)
     plan_px = image_areas(plan, surface, R_world_from_cam, camera)
-    edges = shares_of(plan_px, camera) >= MIN_SHARE
-    n_before = n_parts(edges, np.ones(len(edges), dtype=bool))
+    n_before = n_parts(shares_of(plan_px, camera), np.ones(len(plan_px), dtype=bool))
     if n_before <= 1:
         return Joined.none(n_before)
     layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
@@ -347,9 +346,8 @@ def join(
     both.cam[len(plan) :] += n
     R = np.concatenate([R_world_from_cam, pool_R])
     shares = shares_of(image_areas(both, surface, R, camera, known=plan_px), camera)
-    edges = shares >= MIN_SHARE
     add = bridge(shares, n)
-    n_after = n_parts(edges, np.isin(np.arange(len(edges)), np.r_[np.arange(n), add]))
+    n_after = n_parts(shares, np.isin(np.arange(len(shares)), np.r_[np.arange(n), add]))
     return Joined(pool_pos[add - n], pool_R[add - n], n_before, n_after)
 
 

@@ -83,18 +83,6 @@ def test_fronto_views_of_one_wall_match_and_views_of_two_walls_do_not():
     assert s3[0, 1] >= mg.MIN_SHARE and s3[0, 2] < 0.2 * mg.MIN_SHARE
 
 
-def test_parts_count_only_edges_a_third_view_supports():
-    # 0-1-2 a triangle, 2-3 a lone edge: view 3 would not register through 2 alone
-    e = np.zeros((4, 4), dtype=bool)
-    for i, j in [(0, 1), (1, 2), (0, 2), (2, 3)]:
-        e[i, j] = e[j, i] = True
-    label = mg.parts(e)
-    assert label[0] == label[1] == label[2] != label[3]
-    e[1, 3] = e[3, 1] = True  # 1 and 2 both match 3 and each other
-    assert len(set(mg.parts(e).tolist())) == 1
-    assert mg.n_parts(e, np.array([True, True, False, True])) == 3  # without 2: lone edges
-
-
 def _graph(n: int, pairs: list[tuple[int, int]]) -> np.ndarray:
     e = np.zeros((n, n))
     for i, j in pairs:
@@ -102,22 +90,29 @@ def _graph(n: int, pairs: list[tuple[int, int]]) -> np.ndarray:
     return e
 
 
-def test_bridge_takes_few_pool_views_and_supports_each_step():
-    # plan: triangles 0-1-2 and 3-4-5; pool 6-9. Pool 6 matches 2 and 3, pool 7 matches 2, 3
-    # and 6: the path 2-6-3 needs 7 as well so that a third view supports each step
-    tri = [(0, 1), (1, 2), (0, 2), (3, 4), (4, 5), (3, 5)]
-    e = _graph(10, [*tri, (2, 6), (6, 3), (2, 7), (7, 3), (6, 7), (8, 9)])
-    e[2, 7] = e[7, 2] = e[7, 3] = e[3, 7] = 0.5  # 7 matches less well than 6 (1.0)
-    add = mg.bridge(e, 6)
-    assert sorted(add.tolist()) == [6, 7]
-    assert mg.n_parts(e >= mg.MIN_SHARE, np.isin(np.arange(10), np.r_[:6, add])) == 1
-    # only a lone pool view between them: nothing supports its steps, the parts stay apart
-    lone = _graph(10, [*tri, (2, 6), (6, 3)])
-    assert (
-        mg.n_parts(lone >= mg.MIN_SHARE, np.isin(np.arange(10), np.r_[:6, mg.bridge(lone, 6)])) == 2
-    )
-    assert mg.bridge(_graph(10, [*tri, (2, 3), (1, 3)]), 6).tolist() == []  # already one part
-    assert mg.bridge(_graph(10, [*tri, (8, 9)]), 6).tolist() == []  # no pool path at all
+MAIN = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]  # views 0-3, all matching
+SIDE = [(4, 5), (4, 6), (5, 6)]  # views 4-6
+
+
+def test_parts_are_the_components_largest_first():
+    label = mg.parts(_graph(9, [*MAIN, *SIDE]))
+    assert label[:4].tolist() == [0] * 4 and label[4:7].tolist() == [1] * 3
+    assert set(label[7:].tolist()) == {2, 3}  # single views
+    some = np.arange(9) < 7
+    assert mg.n_parts(_graph(9, [*MAIN, *SIDE]), some) == 2
+    assert mg.parts(_graph(9, [*MAIN, *SIDE]), some)[7:].tolist() == [-1, -1]
+    assert mg.n_parts(_graph(9, [*MAIN, *SIDE, (3, 4)]), some) == 1
+
+
+def test_bridge_joins_parts_through_few_pool_views_with_a_straddling_one_per_step():
+    # plan 0-6; pool 7-10: 7 matches 2 and 4 (the path 2-7-4), 8 matches 2, 7 and 4 (a view
+    # that matches both ends of the step 2-7, which no plan view does), 9 matches 8 only
+    path = [(2, 7), (7, 4)]
+    e = _graph(11, [*MAIN, *SIDE, *path, (8, 2), (8, 7), (8, 4), (9, 8)])
+    assert mg.bridge(e, 7).tolist() == [7, 8]
+    assert mg.bridge(_graph(11, [*MAIN, *SIDE, *path]), 7).tolist() == [7]  # no support to add
+    assert mg.bridge(_graph(11, [*MAIN, *SIDE, (3, 4)]), 7).tolist() == []  # one part already
+    assert mg.bridge(_graph(11, [*MAIN, *SIDE, (9, 10)]), 7).tolist() == []  # no pool path
 
 
 def test_plan_of_a_flat_roofed_box_joins_its_walls_and_roof_with_orbit_views():
