@@ -53,6 +53,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "seeded-paper-target-0.99": {"skeleton_overlap": 0.1, "min_views": 0, "target": 0.99},
     "paper-max-angle-60": {"max_angle_deg": 60.0, "min_views": 0},
     "spacing-0.25": {"candidate_spacing": 0.25},
+    "no-join": {"join_parts": False},  # the plan's views alone, before the joined network
     "quality-options": {
         "match_angle_deg": 30.0,
         "oblique_deg": (15.0, 30.0),
