@@ -221,7 +221,11 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "surface is the building (building points); camera error after a similarity alignment. "
         "The default plan pitches views down to see the ground within 25 m on buildings no "
         "taller than they are wide (near ground, README); `-no-far-ground` rows are without it, "
-        "as the default was before; the two `manifold4` buildings were measured before it.",
+        "as the default was before; the two `manifold4` buildings were measured before it. "
+        "The default plan also adds the orbit views that join its predicted match graph's parts "
+        "(joined network, README): `no-join` rows are without them; on `block`, the tower and "
+        "`pair` (the buildings where it adds views) the other variant rows were measured before "
+        "it, without them.",
         "",
     ]
     for f in sorted(work.glob("*.json")):
