@@ -529,18 +529,26 @@ def _finish(
     timer: StageTimer,
 ) -> tuple[list[Viewpoint], dict[str, int]]:
     """The selected candidates `k` as viewpoints, pitched for near ground, then the orbit views
-    that join their predicted match graph; with a view cap (`params.views`) the greedy choice's
-    last views make room for them. Returns the viewpoints and their summary figures."""
+    that join their predicted match graph (`matchgraph.join`, with `params.join_parts`); with a
+    view cap (`params.views`) the greedy choice's last views make room for them (none when
+    they alone would fill it). Returns the viewpoints and their summary figures."""
     ground_z = float(params.ground_z_m)  # type: ignore[arg-type]
     pitch_before = c.pitch_rad[k]
     if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
         c = _near_ground(c, k, camera, ground_z, params.far_ground_m)
     n_turned = int(np.count_nonzero(c.pitch_rad[k] != pitch_before))
-    with timer.stage("match graph"):
-        joined = _join(mesh, caster, camera, params, c, k)
+    joined = matchgraph.Joined.none(0)
+    if params.join_parts:
+        with timer.stage("match graph"):
+            joined = matchgraph.join(
+                mesh, caster, camera, c.positions[k], c.R_world_from_cam[k], ground_z,
+                (params.gsd_m, params.margin_m, params.min_height_m, params.orbit_overlap),
+            )  # fmt: skip
     n_join = len(joined.positions_local_m)
+    if params.views is not None and n_join >= params.views:
+        joined, n_join = matchgraph.Joined.none(joined.parts_before), 0  # no room under the cap
     if params.views is not None and len(k) + n_join > params.views:
-        k = k[: params.views - n_join]  # n_join < params.views (`_join`)
+        k = k[: params.views - n_join]
     vps = _viewpoints(c, k, support0)
     vps += viewpoints_from_poses(joined.positions_local_m, joined.R_world_from_cam, len(vps))
     return vps, {
@@ -550,28 +558,6 @@ def _finish(
         "match_graph_parts_joined": joined.parts_after,
         "selected": len(vps),
     }
-
-
-def _join(
-    mesh: trimesh.Trimesh,
-    caster: RayCaster,
-    camera: Camera,
-    params: PlanParams,
-    c: cand.Candidates,
-    k: np.ndarray,
-) -> matchgraph.Joined:
-    """The orbit views that join the predicted match graph of the selected candidates `k`
-    (`matchgraph.join`); none with `params.join_parts` off or when they would not fit under
-    the view cap."""
-    if not params.join_parts:
-        return matchgraph.Joined.none(0)
-    joined = matchgraph.join(
-        mesh, caster, camera, c.positions[k], c.R_world_from_cam[k], params.ground_z_m or 0.0,
-        (params.gsd_m, params.margin_m, params.min_height_m, params.orbit_overlap),
-    )  # fmt: skip
-    if params.views is not None and len(joined.positions_local_m) >= params.views:
-        return matchgraph.Joined.none(joined.parts_before)
-    return joined
 
 
 def _viewpoints(c: cand.Candidates, k: np.ndarray, support0: np.ndarray) -> list[Viewpoint]:
