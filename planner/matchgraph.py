@@ -40,6 +40,7 @@ import trimesh
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from pnd_fly.errors import InputError, PlanningError
 from pnd_fly.planner import visibility
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.orbit import plan_orbit_layout
@@ -336,7 +337,10 @@ def join(
     n_before = n_parts(shares_of(plan_px, camera), np.ones(len(plan_px), dtype=bool))
     if n_before <= 1:
         return Joined.none(n_before)
-    layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
+    try:
+        layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
+    except (InputError, PlanningError):  # no orbit around this mesh (a flat footprint): as is
+        return Joined.none(n_before)
     pool_pos, pool_R = layout.positions_local_m, layout.R_world_from_cam
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
     n = len(positions)

@@ -7,6 +7,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import trimesh
 from scenes import box_building
 
 from pnd_fly.planner import matchgraph as mg
@@ -129,6 +130,16 @@ def test_plan_of_a_flat_roofed_box_joins_its_walls_and_roof_with_orbit_views():
     assert s0["joining_views"] == 0 and len(plain) == len(vps) - len(joining)
     capped, s1 = plan_viewpoints(box, CAM, replace(params, views=len(plain)))
     assert len(capped) == len(plain) and s1["joining_views"] == summary["joining_views"]
+
+
+def test_join_leaves_the_plan_as_is_when_no_orbit_fits_the_mesh():
+    # a lone vertical wall (its footprint a line: no orbit) seen from its two sides: two parts
+    wall = trimesh.Trimesh([[-5, 0, 0], [5, 0, 0], [5, 0, 8], [-5, 0, 8]], [[0, 1, 2], [0, 2, 3]])
+    wall = trimesh.util.concatenate([wall, trimesh.Trimesh(wall.vertices, wall.faces[:, ::-1])])
+    pos, R = _views([90.0, -90.0], 20.0, 4.0)
+    joined = mg.join(wall, RayCaster(wall), CAM, pos, R, 0.0, (0.008, 3.0, 2.0, 0.7))
+    assert joined.parts_before == joined.parts_after == 2
+    assert len(joined.positions_local_m) == 0
 
 
 def test_cli_joins_by_default_and_no_join_turns_it_off():
