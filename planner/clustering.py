@@ -101,20 +101,6 @@ def runs(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.cumsum(step, out=step)
 
 
-def run_batches(lengths: np.ndarray, size: int) -> np.ndarray:
-    """(b + 1,) int64 boundaries of batches of whole consecutive runs (`lengths` (k,)): a batch
-    ends with the run in which the running total of the lengths reaches a multiple of `size`,
-    or with the last run, so it holds at most `size` elements plus its last run; batch i is the
-    runs bounds[i]:bounds[i + 1]. [0] when there are no runs."""
-    if len(lengths) == 0:
-        return np.zeros(1, dtype=np.int64)
-    cum = np.cumsum(lengths)
-    cuts = np.searchsorted(cum, np.arange(size, int(cum[-1]), size)) + 1
-    return np.concatenate([[0], np.unique(cuts[cuts < len(lengths)]), [len(lengths)]]).astype(
-        np.int64
-    )
-
-
 def gather(ptr: np.ndarray, order: np.ndarray, ids: np.ndarray) -> np.ndarray:
     """Concatenated members of the groups `ids` of a CSR index."""
     return order[ranges(ptr, ids)]

@@ -45,16 +45,16 @@ each other.
 
 from __future__ import annotations
 
-import itertools
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, per_run, ranges, run_batches, runs
+from pnd_fly.planner.clustering import Histograms, ranges
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
@@ -94,11 +94,8 @@ class _OpenPairs:
     triangle centre in the camera's image), compacted to the pairs of open cameras
     whenever it is read (cameras only ever close), so the overlap update reads about the pairs of
     open cameras instead of every pair of the triangles a chosen camera sees, contiguously (4
-    bytes per pair while the keys fit 32 bits). Read in batches of about `BATCH` pairs, so that
-    every temporary stays in the cache and in the heap (no fresh pages per view).
+    bytes per pair while the keys fit 32 bits), in one compiled pass (`_shared_cells`).
     """
-
-    BATCH = 1 << 18
 
     def __init__(self, h: Histograms) -> None:
         self.start = h.tri_ptr[:-1]  # (n_tris,) triangle t's open pairs: start[t]:end[t]
@@ -106,6 +103,8 @@ class _OpenPairs:
         self.n_cams = h.n_cams
         self.shift = h.cell_bits
         self.key = h.key.copy()
+        # (n_cams, 2 * words) uint64 bit scratch of `_shared_cells`, all 0 between reads
+        self.seen = np.zeros((h.n_cams, 2 * max(1, (1 << h.cell_bits) // 64)), dtype=np.uint64)
 
     def overlap_cells(
         self, tris: np.ndarray, open_cam: np.ndarray, cell_new: np.ndarray, min_count: int
@@ -115,30 +114,67 @@ class _OpenPairs:
         triangle centres they share with the new camera) and, for each, (m,) int64 the distinct
         cells these centres hold in its image and in the new camera's image (`cell_new`: one
         per triangle of `tris`). Compacts the triangles' runs to the pairs of open cameras."""
-        width = 1 << self.shift
-        open_key = np.repeat(open_cam, width)  # (n_cams << shift,) the key's camera is open
-        seen_own = np.zeros(self.n_cams * width, dtype=bool)
-        seen_new = np.zeros(self.n_cams * width, dtype=bool)
-        count = np.zeros(self.n_cams, dtype=np.int64)
-        high = ~(width - 1)  # the camera's bits of an intp key
-        start, end = self.start[tris], self.end[tris]
-        bounds = run_batches(end - start, self.BATCH).tolist()
-        for a, b in itertools.pairwise(bounds):
-            s, e = start[a:b], end[a:b]
-            key = self.key[runs(s, e)]
-            index = key.astype(np.intp)  # a fancy index of another integer type costs ~3x
-            keep = open_key[index]
-            n_kept = per_run(keep, e - s)
-            if len(key) and not keep.all():
-                index = index[keep]
-                self.end[tris[a:b]] = s + n_kept
-                self.key[runs(s, s + n_kept)] = key[keep]
-            seen_own[index] = True
-            seen_new[(index & high) | np.repeat(cell_new[a:b], n_kept)] = True
-            count += np.bincount(index >> self.shift, minlength=self.n_cams)
-        cams = np.flatnonzero(count >= min_count)
-        own = np.count_nonzero(seen_own.reshape(self.n_cams, width)[cams], axis=1)
-        return cams, own, np.count_nonzero(seen_new.reshape(self.n_cams, width)[cams], axis=1)
+        count = np.zeros((3, self.n_cams), dtype=np.int64)  # shared centres, own cells, new
+        _shared_cells(
+            self.key,
+            self.start,
+            self.end,
+            np.asarray(tris, dtype=np.intp),
+            np.asarray(cell_new, dtype=np.intp),
+            np.asarray(open_cam, dtype=np.uint8),
+            self.shift,
+            self.seen,
+            count,
+        )
+        cams = np.flatnonzero(count[0] >= min_count)
+        return cams, count[1, cams], count[2, cams]
+
+
+@numba.njit(cache=True, nogil=True)
+def _shared_cells(
+    key: np.ndarray,
+    start: np.ndarray,
+    end: np.ndarray,
+    tris: np.ndarray,
+    cell_new: np.ndarray,
+    open_cam: np.ndarray,
+    shift: int,
+    seen: np.ndarray,
+    count: np.ndarray,
+) -> None:
+    """`_OpenPairs.overlap_cells`'s pass: over the keys key[start[t]:end[t]] of the triangles
+    t = tris[i], keep (compacted to the front of the run, `end` moved) those of open cameras
+    (`open_cam` (n_cams,) uint8 0/1), and count per camera into `count` (3, n_cams): the kept keys,
+    their distinct cells and the distinct cells `cell_new[i]` of their triangles in the new
+    camera's image. `seen`: (n_cams, 2 * words) uint64 scratch, all 0 on entry and on return,
+    a camera's own cells then its new cells as bits (one 64-byte row for 256 cells: both look-ups
+    in one cache line). Compiled (numba): one pass, no temporaries."""
+    cell_mask = (np.int64(1) << shift) - 1
+    half = seen.shape[1] // 2
+    for i in range(len(tris)):
+        t = tris[i]
+        w = start[t]
+        c_new = cell_new[i]
+        for q in range(start[t], end[t]):
+            k = np.int64(key[q])
+            cam = k >> shift
+            if open_cam[cam]:
+                key[w] = key[q]
+                w += 1
+                count[0, cam] += 1
+                cl = k & cell_mask
+                bit = np.uint64(1) << np.uint64(cl & 63)
+                word = seen[cam, cl >> 6]
+                count[1, cam] += (word & bit) == 0
+                seen[cam, cl >> 6] = word | bit
+                bit = np.uint64(1) << np.uint64(c_new & 63)
+                word = seen[cam, half + (c_new >> 6)]
+                count[2, cam] += (word & bit) == 0
+                seen[cam, half + (c_new >> 6)] = word | bit
+        end[t] = w
+    for j in range(len(open_cam)):  # clear the scratch: the rows of the cameras counted
+        if count[0, j]:
+            seen[j, :] = 0
 
 
 class _Support:

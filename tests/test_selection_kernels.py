@@ -49,7 +49,6 @@ def test_open_pairs_count_the_shared_cells_of_open_cameras(grid) -> None:
     rng = np.random.default_rng(11)
     h = _random_histograms(rng, 60, 300, 0.3, grid)
     index = selection._OpenPairs(h)
-    index.BATCH = 50  # many batches, some of one long run
     n_cells = grid[0] * grid[1]
     cell_of_new = rng.integers(0, n_cells, h.n_tris)
     every = np.arange(len(h))

@@ -1,5 +1,5 @@
 """The planner's fast kernels give what the plain numpy forms give: run ranges, flags per run,
-batches of runs, closed-form eigenvalues, the counting sort's guard, one BLAS thread."""
+closed-form eigenvalues, the counting sort's guard, one BLAS thread."""
 
 from __future__ import annotations
 
@@ -44,24 +44,6 @@ def test_per_run_counts_the_true_flags_of_each_run() -> None:
     long_runs = np.array([2**16 - 1, 2**16, 3])  # the uint16 sums' limit, and past it
     got = clustering.per_run(np.ones(int(long_runs.sum()), bool), long_runs)
     np.testing.assert_array_equal(got, long_runs)
-
-
-def test_run_batches_cut_after_each_multiple_of_the_size() -> None:
-    rng = np.random.default_rng(4)
-    lengths = rng.integers(0, 40, 300)
-    lengths[10] = 500  # a run longer than a batch
-    for size in (1, 37, 100, 10_000):
-        bounds = clustering.run_batches(lengths, size)
-        assert bounds[0] == 0 and bounds[-1] == len(lengths) and np.all(np.diff(bounds) > 0)
-        sums = np.add.reduceat(lengths, bounds[:-1])
-        last = lengths[bounds[1:] - 1]
-        assert np.all(sums - last < size)  # at most `size` elements before its last run
-        assert np.all(sums[:-1] >= 1)
-        assert sums.sum() == lengths.sum()
-    np.testing.assert_array_equal(clustering.run_batches(np.zeros(0, np.int64), 5), [0])
-    np.testing.assert_array_equal(
-        clustering.run_batches(np.array([3, 3, 3, 10, 1, 1]), 5), [0, 2, 4, 5, 6]
-    )
 
 
 def _information(rng: np.random.Generator, n: int, views: int) -> np.ndarray:
@@ -138,3 +120,44 @@ class _NoMesh:
 
     def segments_clear32(self, o: np.ndarray, d: np.ndarray, n: np.ndarray) -> np.ndarray:
         return np.ones(len(o), dtype=bool)
+
+
+def _reduced(rng: np.random.Generator, n_cams: int, n_tris: int, grid, n_parts: int):
+    """Random `clustering.ReducedPairs` in `n_parts` segments (each camera's slots distinct,
+    some cameras without pairs), and the (cam, slot, cell) of its pairs in camera order."""
+    n_bins, n_slots = 4, n_tris * 5
+    per_cam = rng.integers(0, 40, n_cams)
+    per_cam[[0, 5, -1]] = 0
+    cam = np.repeat(np.arange(n_cams), per_cam)
+    slot = np.concatenate([rng.choice(n_slots, k, replace=False) for k in per_cam])
+    cell = rng.integers(0, grid[0] * grid[1], len(cam))
+    cuts = np.sort(rng.choice(np.arange(1, n_cams), n_parts - 1, replace=False))
+    parts = []
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, n_cams], strict=True):
+        sel = (cam >= a) & (cam < b)
+        cell_type = clustering.cell_dtype(grid)
+        parts.append(
+            (int(a), per_cam[a:b], slot[sel].astype(np.int32), cell[sel].astype(cell_type))
+        )
+    reduced = clustering.ReducedPairs(
+        parts, np.bincount(slot, minlength=n_slots), per_cam, per_cam.copy(), n_bins, grid, 0
+    )
+    return reduced, cam, slot, cell
+
+
+@pytest.mark.parametrize("grid", [(16, 12), (20, 15)])  # uint8 cells, 8-bit keys; int16, 9-bit
+def test_the_counting_sort_equals_a_stable_argsort(grid) -> None:
+    rng = np.random.default_rng(21)
+    n_cams, n_tris = 300, 120
+    reduced, cam, slot, cell = _reduced(rng, n_cams, n_tris, grid, 4)
+    h = clustering.Histograms.from_reduced(reduced, np.zeros((n_tris, 3)), np.zeros((n_cams, 3)))
+    order = np.argsort(slot, kind="stable")  # camera order within a slot
+    bits = clustering.cell_bits(grid)
+    np.testing.assert_array_equal(h.key, ((cam << bits) | cell)[order])
+    assert h.key.dtype == np.uint32
+    dest = np.empty(len(order), dtype=np.int64)
+    dest[order] = np.arange(len(order))
+    np.testing.assert_array_equal(h.cam_order, dest)  # pair i of camera order is at dest[i]
+    np.testing.assert_array_equal(h.slot_ptr, np.r_[0, np.cumsum(np.bincount(slot, minlength=600))])
+    distinct = [len(np.unique(cell[cam == k])) for k in range(n_cams)]
+    np.testing.assert_array_equal(h.cells_seen, distinct)
