@@ -1,7 +1,8 @@
 """The planning pipeline: mesh file -> viewpoints.json (+ the mission files of the path builder).
 
 Stages (timed, with progress on a terminal): load and validate the mesh, subdivide it to edge
-length r * s, place candidates, compute visibility, build the angle histograms, select views.
+length r * s, place candidates, compute visibility, build the angle histograms, select views,
+then (departures, README) pitch views for near ground and join the predicted match graph.
 The result is written to DIR/viewpoints.json together with DIR/mesh.ply, the validated mesh in
 the local frame (what every later stage checks collisions against).
 """
