@@ -188,7 +188,8 @@ def image_areas(
     `known` (k, k): these areas for the first k views, already counted (their instances are
     skipped). The (view, view, triangle) instances are taken `max_instances` at a time
     (memory); those whose views' own tilts (1 / cos of the angle to the normal) differ by more
-    than `max_tilt` are dropped first (the transition tilt is at least their ratio)."""
+    than `max_tilt` are dropped first (for affine cameras the transition tilt is at least their
+    ratio; the calibration above was measured with this filter)."""
     n, k = len(R_world_from_cam), 0 if known is None else len(known)
     image_px = np.zeros((n, n))
     if known is not None:
