@@ -345,15 +345,9 @@ def join(
     pool_pos, pool_R = layout.positions_local_m, layout.R_world_from_cam
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
     n = len(positions)
-    both = visibility.Pairs(
-        *(np.concatenate([getattr(plan, f), getattr(pool, f)]) for f in _PAIR_FIELDS)
-    )
-    both.cam[len(plan) :] += n
+    both = visibility.Pairs.concat([plan, pool], [0, n])
     R = np.concatenate([R_world_from_cam, pool_R])
     shares = shares_of(image_areas(both, surface, R, camera, known=plan_px), camera)
     add = bridge(shares, n)
     n_after = n_parts(shares, np.isin(np.arange(len(shares)), np.r_[np.arange(n), add]))
     return Joined(pool_pos[add - n], pool_R[add - n], n_before, n_after)
-
-
-_PAIR_FIELDS = ("cam", "tri", "cos_angle", "u_px", "v_px", "depth_m")

@@ -8,7 +8,6 @@ centres (k, 3) and `R_world_from_cam` (k, 3, 3) with OpenCV axes.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -56,6 +55,27 @@ class Pairs:
 
     def __len__(self) -> int:
         return len(self.cam)
+
+    @staticmethod
+    def concat(parts: list[Pairs], first_cams: list[int]) -> Pairs:
+        """The pairs of `parts` (non-empty) in one, each part's cameras counted from its entry
+        of `first_cams`; tested and cast segments summed."""
+
+        def cat(field: str) -> np.ndarray:
+            return np.concatenate([getattr(q, field) for q in parts])
+
+        return Pairs(
+            cam=np.concatenate(
+                [q.cam + np.int32(k) for q, k in zip(parts, first_cams, strict=True)]
+            ),
+            tri=cat("tri"),
+            cos_angle=cat("cos_angle"),
+            u_px=cat("u_px"),
+            v_px=cat("v_px"),
+            depth_m=cat("depth_m"),
+            n_tested=sum(q.n_tested for q in parts),
+            n_cast=sum(q.n_cast for q in parts),
+        )
 
     @property
     def angle_rad(self) -> np.ndarray:
@@ -501,7 +521,8 @@ def visible_pairs(
     """
     n_cams = len(np.asarray(positions).reshape(-1, 3))
     parts: list[Pairs] = []
-    n_rays = n_pairs = n_cast = 0
+    starts: list[int] = []
+    n_pairs = 0
     for start, p in iter_visible_pairs(
         caster,
         centres,
@@ -516,8 +537,6 @@ def visible_pairs(
         workers,
         free_rad,
     ):
-        n_rays += p.n_tested
-        n_cast += p.n_cast
         n_pairs += len(p)
         if max_pairs is not None and n_pairs > max_pairs:
             raise PlanningError(
@@ -525,22 +544,8 @@ def visible_pairs(
                 f" of {n_cams} cameras: too large for this machine's memory; "
                 "raise --r (coarser subdivision) or --gsd"
             )
-        parts.append(dataclasses.replace(p, cam=p.cam + np.int32(start)))
+        parts.append(p)
+        starts.append(start)
         if progress:
             progress(min(chunk, n_cams - start))
-    if not parts:
-        return _empty_pairs()
-
-    def cat(field: str) -> np.ndarray:
-        return np.concatenate([getattr(q, field) for q in parts])
-
-    return Pairs(
-        cam=cat("cam"),
-        tri=cat("tri"),
-        cos_angle=cat("cos_angle"),
-        u_px=cat("u_px"),
-        v_px=cat("v_px"),
-        depth_m=cat("depth_m"),
-        n_tested=n_rays,
-        n_cast=n_cast,
-    )
+    return Pairs.concat(parts, starts) if parts else _empty_pairs()
