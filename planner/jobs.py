@@ -80,6 +80,14 @@ def independent_groups(mesh: trimesh.Trimesh, separation: float) -> list[np.ndar
     return [np.flatnonzero(group == g) for g in group[np.sort(first)]]
 
 
+def face_labels(groups: list[np.ndarray], n_faces: int) -> np.ndarray:
+    """(n_faces,) int64: the index of the group (`independent_groups`) of each face."""
+    label = np.zeros(n_faces, dtype=np.int64)
+    for g, faces in enumerate(groups):
+        label[faces] = g
+    return label
+
+
 PlanFn = Callable[[trimesh.Trimesh], tuple[list[Viewpoint], dict[str, Any]]]
 
 
@@ -92,7 +100,7 @@ def plan_groups(
     """Plan every group of faces with `plan_one(submesh)` (a picklable callable when the executor
     runs elsewhere), on `executor` (None: one after the other here), and merge the results:
     viewpoints renumbered in group order, triangle indices offset per group, counts summed."""
-    parts = [_submesh(mesh, g) for g in groups]
+    parts = [submesh(mesh, g) for g in groups]
     if executor is None:
         results = [plan_one(p) for p in parts]
     else:
@@ -100,7 +108,7 @@ def plan_groups(
     return merge(results)
 
 
-def _submesh(mesh: trimesh.Trimesh, faces: np.ndarray) -> trimesh.Trimesh:
+def submesh(mesh: trimesh.Trimesh, faces: np.ndarray) -> trimesh.Trimesh:
     """The faces `faces` of `mesh` as a mesh of their own (unreferenced vertices dropped)."""
     used, inverse = np.unique(np.asarray(mesh.faces)[faces], return_inverse=True)
     return trimesh.Trimesh(np.asarray(mesh.vertices)[used], inverse.reshape(-1, 3), process=False)

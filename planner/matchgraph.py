@@ -27,6 +27,11 @@ a ring a few degrees apart) that join them: shortest paths counted in orbit view
 largest part, with a second orbit view for each step that no view on the joined side matches
 at both ends. Measured by SfM on `block` (16 x 16 x 15 m, flat roof): the plan's 38 views
 alone register 10 (2 models, 19 % complete); with 9 joining views 47 of 47 (97.9 %).
+
+`join` does this building by building (connected components of the mesh closer than the
+viewing distance are one building): each building's views, on its own surface and ground,
+joined by its own orbit. So the cost grows with the buildings, not with their square, and a
+building's parts are joined and counted as when it is planned alone (as an independent job).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from pnd_fly.errors import InputError, PlanningError
-from pnd_fly.planner import visibility
+from pnd_fly.planner import jobs, visibility
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.orbit import plan_orbit_layout
 from pnd_fly.planner.raycast import RayCaster
@@ -326,23 +331,82 @@ def join(
     R_world_from_cam: np.ndarray,
     ground_z_m: float,
     orbit: tuple[float, float, float, float],
+    buildings: list[np.ndarray] | None = None,
 ) -> Joined:
-    """The views of the orbit (`planner.orbit.plan_orbit_layout` at `orbit` = (gsd, margin,
-    min height, front overlap); built only when the plan's predicted match graph has several
-    parts) that join the plan's views at `positions` (n, 3), `R_world_from_cam` (`bridge`)."""
-    gsd_m, margin_m, min_height_m, overlap = orbit
-    distance_m = camera.distance_for_gsd(gsd_m)
+    """The orbit views that join the predicted match graph of the plan's views at `positions`
+    (n, 3), `R_world_from_cam` (n, 3, 3), building by building: the connected components of
+    `mesh` closer than the viewing distance are one building (`buildings`: their face indices;
+    None: `jobs.independent_groups` at that distance), each
+    view belongs to the building it looks at (`building_of_views`), and each building's views
+    are joined with the orbit of that building alone (`join_building`; `orbit` = (gsd, margin,
+    min height, front overlap)), clear of the margin of the others. Parts are counted per
+    building and summed (as independent jobs are). `caster`: the whole `mesh` (occlusion)."""
+    distance_m = camera.distance_for_gsd(orbit[0])
+    groups = jobs.independent_groups(mesh, distance_m) if buildings is None else buildings
+    if len(groups) == 1:
+        return join_building(mesh, caster, camera, positions, R_world_from_cam, ground_z_m, orbit)
+    of = building_of_views(mesh, caster, groups, positions, R_world_from_cam, distance_m)
+    each = []
+    for g, faces in enumerate(groups):
+        if (mine := of == g).any():
+            building = jobs.submesh(mesh, faces)
+            pose = (positions[mine], R_world_from_cam[mine])
+            each.append(join_building(building, caster, camera, *pose, ground_z_m, orbit, mesh))
+    if not each:
+        return Joined.none(0)
+    return Joined(
+        np.concatenate([j.positions_local_m for j in each]),
+        np.concatenate([j.R_world_from_cam for j in each]),
+        sum(j.parts_before for j in each),
+        sum(j.parts_after for j in each),
+    )
+
+
+def building_of_views(
+    mesh: trimesh.Trimesh,
+    caster: RayCaster,
+    groups: list[np.ndarray],
+    positions: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    distance_m: float,
+) -> np.ndarray:
+    """(n,) index into `groups` (face indices of `mesh`) of the building each view looks at:
+    the one its optical axis hits first (`caster`: the whole mesh), or, where it hits none,
+    the one nearest the point `distance_m` along the axis."""
+    axis = R_world_from_cam[:, :, 2]  # the camera's z (forward) in the local frame
+    tri, _ = caster.first_hit(positions, axis)
+    miss = tri < 0
+    if miss.any():
+        aim = positions[miss] + distance_m * axis[miss]
+        tri[miss] = trimesh.proximity.closest_point(mesh, aim)[2]
+    return jobs.face_labels(groups, len(mesh.faces))[tri]
+
+
+def join_building(
+    mesh: trimesh.Trimesh,
+    caster: RayCaster,
+    camera: Camera,
+    positions: np.ndarray,
+    R_world_from_cam: np.ndarray,
+    ground_z_m: float,
+    orbit: tuple[float, float, float, float],
+    scene: trimesh.Trimesh | None = None,
+) -> Joined:
+    """The views of the orbit of `mesh` (`planner.orbit.plan_orbit_layout` at `orbit` = (gsd,
+    margin, min height, front overlap); built only when the predicted match graph of the views
+    at `positions` (n, 3), `R_world_from_cam` on the surface of `mesh` has several parts) that
+    join them (`bridge`). `scene`: the whole scene when `mesh` is one building of it
+    (`orbit_pool`)."""
+    distance_m = camera.distance_for_gsd(orbit[0])
     surface = Surface.of(mesh, ground_z_m)
     plan = surface_pairs(caster, surface, positions, R_world_from_cam, camera, distance_m)
     plan_px = image_areas(plan, surface, R_world_from_cam, camera)
     n_before = n_parts(shares_of(plan_px, camera), np.ones(len(plan_px), dtype=bool))
     if n_before <= 1:
         return Joined.none(n_before)
-    try:
-        layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
-    except (InputError, PlanningError):  # no orbit around this mesh (a flat footprint): as is
+    pool_pos, pool_R = orbit_pool(mesh, camera, orbit, scene)
+    if len(pool_pos) == 0:  # no orbit around this mesh (a flat footprint): as is
         return Joined.none(n_before)
-    pool_pos, pool_R = layout.positions_local_m, layout.R_world_from_cam
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
     n = len(positions)
     both = visibility.Pairs.concat([plan, pool], [0, n])
@@ -351,3 +415,27 @@ def join(
     add = bridge(shares, n)
     n_after = n_parts(shares, np.isin(np.arange(len(shares)), np.r_[np.arange(n), add]))
     return Joined(pool_pos[add - n], pool_R[add - n], n_before, n_after)
+
+
+def orbit_pool(
+    mesh: trimesh.Trimesh,
+    camera: Camera,
+    orbit: tuple[float, float, float, float],
+    scene: trimesh.Trimesh | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (a, 3) and R_world_from_cam (a, 3, 3) of the orbit of `mesh`
+    (`plan_orbit_layout` at `orbit` = (gsd, margin, min height, front overlap); none when no
+    orbit fits it, a flat footprint). With `scene` (the whole scene, `mesh` one building of it)
+    the views within the margin of its surface are left out: the building's own orbit keeps the
+    margin by construction, and one of a building at least ~7/8 of the viewing distance from
+    the others enters their footprints by less than the margin (so none is inside another)."""
+    gsd_m, margin_m, min_height_m, overlap = orbit
+    try:
+        layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
+    except (InputError, PlanningError):
+        return np.zeros((0, 3)), np.zeros((0, 3, 3))
+    pos, R = layout.positions_local_m, layout.R_world_from_cam
+    if scene is None:
+        return pos, R
+    clear = trimesh.proximity.closest_point(scene, pos)[1] >= margin_m
+    return pos[clear], R[clear]

@@ -355,6 +355,7 @@ def _plan_hoppe(
     d = camera.distance_for_gsd(params.gsd_m)
     with timer.stage("subdivide"):
         sub, source = meshmod.subdivide(mesh, l_max)
+        buildings = jobs.independent_groups(mesh, d)  # closer than the viewing distance: one
     n_tris = len(sub.faces)
     _check_smoothing(sub.triangles_center, params, limit, timer)
     caster = RayCaster(mesh)
@@ -402,8 +403,11 @@ def _plan_hoppe(
         h = clustering.Histograms.from_reduced(reduced, sub.triangles_center, c.positions)
         del reduced
     with timer.stage("selection"):
-        sel = _select(h, c, camera, params, n_fixed, progress)
-    vps, finish = _finish(mesh, caster, camera, params, c, sel.selected, h.cam_hist_count, timer)
+        group = jobs.face_labels(buildings, len(mesh.faces))[source]
+        sel = _select(h, c, camera, params, n_fixed, progress, group)
+    vps, finish = _finish(
+        mesh, caster, camera, params, c, sel.selected, h.cam_hist_count, timer, buildings
+    )
     counts = {
         "faces_in": len(mesh.faces),
         "max_edge_m": l_max,
@@ -458,8 +462,10 @@ def _select(
     params: PlanParams,
     n_fixed: int,
     progress: Progress | None,
+    group: np.ndarray,
 ) -> selection.Selection:
-    """Algorithm 1 with the plan's parameters; the last `n_fixed` candidates are the skeleton."""
+    """Algorithm 1 with the plan's parameters; the last `n_fixed` candidates are the skeleton;
+    `group` (n_tris,): the building of each triangle (each reaches the target on its own)."""
     return selection.select_views(
         h,
         c.R_world_from_cam,
@@ -478,6 +484,7 @@ def _select(
         min_views=params.min_views,
         close_bins=max(1, round(selection.CLOSE_ANGLE_DEG / params.bin_deg)),
         preselected=np.arange(len(c) - n_fixed, len(c)),
+        group=group,
         progress=(lambda n, f: progress("selection", f, params.target)) if progress else None,
     )
 
@@ -528,6 +535,7 @@ def _finish(
     k: np.ndarray,
     support0: np.ndarray,
     timer: StageTimer,
+    buildings: list[np.ndarray],
 ) -> tuple[list[Viewpoint], dict[str, int]]:
     """The selected candidates `k` as viewpoints, pitched for near ground, then the orbit views
     that join their predicted match graph (`matchgraph.join`, with `params.join_parts`); with a
@@ -544,6 +552,7 @@ def _finish(
             joined = matchgraph.join(
                 mesh, caster, camera, c.positions[k], c.R_world_from_cam[k], ground_z,
                 (params.gsd_m, params.margin_m, params.min_height_m, params.orbit_overlap),
+                buildings,
             )  # fmt: skip
     n_join = len(joined.positions_local_m)
     if params.views is not None and n_join >= params.views:

@@ -200,6 +200,46 @@ class _Support:
             self.support -= np.bincount(cams, minlength=self.h.n_cams)
 
 
+class _Buildings:
+    """The completeness target building by building (`group`: (n_tris,) int, the building of
+    each triangle). A building that reached the target on its own counted triangles supports
+    no camera any more (its open histograms are cleared) and the next view starts a new image
+    block: a global target met by the sum would run the first buildings' blocks until no
+    candidate has support left (measured on four example houses 40 m apart: 99.8 % of the first
+    three, 67-68 views each, and 81.7 % of the last, against 95 % with 41 views alone)."""
+
+    def __init__(self, group: np.ndarray, reconstructable: np.ndarray, target: float) -> None:
+        self.group = np.asarray(group, dtype=np.int64)
+        self.n = int(self.group.max(initial=0)) + 1
+        self.target = target
+        self.counted = np.bincount(self.group[reconstructable], minlength=self.n)
+        self.done = np.zeros(self.n, dtype=np.int64)
+        self.closed = np.zeros(self.n, dtype=bool)
+        self.reached_one = False  # a building was closed by the last view: start a new block
+
+    def count(self, tris: np.ndarray, reconstructable: np.ndarray) -> None:
+        """Count the newly reconstructed triangles `tris` (those of them that are counted)."""
+        self.done += np.bincount(self.group[tris[reconstructable[tris]]], minlength=self.n)
+
+    def _reached(self) -> np.ndarray:
+        return self.done >= self.target * np.maximum(self.counted, 1)
+
+    def all_reached(self) -> bool:
+        """Every building with counted triangles reached the target (never when none has)."""
+        return bool(self.counted.any()) and bool(np.all(self._reached() | (self.counted == 0)))
+
+    def close_reached(self, histograms: _Support, done: np.ndarray) -> None:
+        """Clear the open histograms of the buildings that just reached the target."""
+        new = self._reached() & ~self.closed
+        self.reached_one = bool(new.any())
+        if not self.reached_one:
+            return
+        self.closed |= new
+        tris = np.flatnonzero(new[self.group] & (done == 0))
+        nb = histograms.h.n_bins
+        histograms.clear((tris[:, None] * (nb + 1) + np.arange(nb)).ravel())
+
+
 def _overlap_with_new(
     open_pairs: _OpenPairs,
     tris: np.ndarray,
@@ -272,6 +312,7 @@ def select_views(
     patience: int = 5,
     progress: Callable[[int, float], None] | None = None,
     preselected: np.ndarray | None = None,
+    group: np.ndarray | None = None,
 ) -> Selection:
     """Algorithm 1 on the histograms `h` of candidates with orientations R (k, 3, 3).
 
@@ -283,6 +324,8 @@ def select_views(
     cameras together reconstructed less than this share of the counted triangles.
     preselected: candidate indices taken first, in this order, whatever their support (the
     skeleton of a seeded selection, one image block); the greedy choice goes on from them.
+    group: (n_tris,) int, the building of each triangle (None: one); each building reaches the
+    target on its own (`_Buildings`).
     """
     rng = np.random.default_rng(seed)
     n_cams, n_tris = h.n_cams, h.n_tris
@@ -298,7 +341,8 @@ def select_views(
     need_close = np.minimum(min_views, np.count_nonzero(bin_counts[:, :close_bins], axis=1))
     n_close = np.zeros(n_tris, dtype=np.int64)
     n_counted = max(int(reconstructable.sum()), 1)
-    n_target = target * n_counted
+    one = np.zeros(n_tris, dtype=np.int64)
+    buildings = _Buildings(one if group is None else group, reconstructable, target)
     multi_bin = np.array([bin(m).count("1") >= 2 for m in range(1 << h.n_bins)])[h.bins_mask]
 
     histograms = _Support(h)
@@ -330,7 +374,7 @@ def select_views(
             c = forced.pop()
             overlaps.append(float(best_overlap[c]) if selected else float("nan"))
             blocks.append(0)
-        elif selected and eligible.any():
+        elif selected and eligible.any() and not (new_blocks and buildings.reached_one):
             c = int(np.argmax(np.where(eligible, support, -1)))
             overlaps.append(float(best_overlap[c]))
             blocks.append(blocks[-1])
@@ -374,6 +418,7 @@ def select_views(
             histograms.clear((newly[:, None] * (h.n_bins + 1) + np.arange(h.n_bins)).ravel())
         support[c] = 0
         n_done += int(np.count_nonzero(reconstructable[newly]))
+        buildings.count(newly, reconstructable)
         # Overlap of every other candidate with c, over the triangle centres both see.
         # Only cameras that could still be chosen and do not yet overlap enough matter.
         open_cam = ~chosen & (support > 0) & (best_match <= overlap_threshold)
@@ -388,14 +433,16 @@ def select_views(
             w = t_all[~in_hist_ok[t_all] & (done[t_all] == 0) & (n_wide[t_all] >= 2)]
             done[w] = 3
             n_done += int(np.count_nonzero(reconstructable[w]))
+            buildings.count(w, reconstructable)
         history.append(n_done)
         if progress:
             progress(len(selected), n_done / n_counted)
         if forced:
             continue
-        if n_done >= n_target:
+        if buildings.all_reached():
             stop = f"{target:.0%} of the counted surface reached"
             break
+        buildings.close_reached(histograms, done)
         if max_views is not None and len(selected) >= max_views:
             stop = "view limit reached"
             break

@@ -10,6 +10,7 @@ import numpy as np
 import trimesh
 from scenes import box_building
 
+from pnd_fly.planner import jobs
 from pnd_fly.planner import matchgraph as mg
 from pnd_fly.planner.camera import load_camera
 from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch
@@ -140,6 +141,42 @@ def test_join_leaves_the_plan_as_is_when_no_orbit_fits_the_mesh():
     joined = mg.join(wall, RayCaster(wall), CAM, pos, R, 0.0, (0.008, 3.0, 2.0, 0.7))
     assert joined.parts_before == joined.parts_after == 2
     assert len(joined.positions_local_m) == 0
+
+
+ORBIT = (0.008, 3.0, 2.0, 0.7)  # gsd, margin, min height, front overlap
+
+
+def test_join_is_per_building_each_with_its_own_orbit_clear_of_the_others():
+    box = box_building((16, 16, 15))
+    # two views of the -x wall and two of the -y wall: two parts, joined round the corner
+    pos, R = _views([0.0, 0.0, 90.0, 90.0], 27.5, 7.5)
+    pos[1, 1] += 5.0
+    pos[3, 0] += 5.0
+    alone = mg.join(box, RayCaster(box), CAM, pos, R, 0.0, ORBIT)
+    assert alone.parts_before == 2 and alone.parts_after == 1
+    assert len(alone.positions_local_m) >= 1
+    d = CAM.distance_for_gsd(0.008)
+    for shift in (45.0, 36.5):  # 29 m and 20.5 m apart: two buildings (> d = 19.5 m)
+        scene = trimesh.util.concatenate([box, box.copy().apply_translation((shift, 0, 0))])
+        pos2 = np.concatenate([pos, pos + np.array([shift, 0.0, 0.0])])
+        R2 = np.concatenate([R, R])
+        caster = RayCaster(scene)
+        groups = jobs.independent_groups(scene, d)
+        assert len(groups) == 2
+        of = mg.building_of_views(scene, caster, groups, pos2, R2, d)
+        assert of.tolist() == [0] * 4 + [1] * 4
+        joined = mg.join(scene, caster, CAM, pos2, R2, 0.0, ORBIT)
+        assert joined.parts_before == 4 and joined.parts_after == 2
+        clear = trimesh.proximity.closest_point(scene, joined.positions_local_m)[1]
+        assert clear.min() >= ORBIT[1]
+    # at 20.5 m the first box's orbit passes 1 m from the second: those views are left out
+    pool, _ = mg.orbit_pool(box, CAM, ORBIT)
+    kept, _ = mg.orbit_pool(box, CAM, ORBIT, scene)
+    assert 0 < len(kept) < len(pool)
+    assert trimesh.proximity.closest_point(scene, kept)[1].min() >= ORBIT[1]
+    assert trimesh.proximity.closest_point(scene, pool)[1].min() < ORBIT[1]
+    near = trimesh.util.concatenate([box, box.copy().apply_translation((30.0, 0, 0))])
+    assert len(jobs.independent_groups(near, d)) == 1  # 14 m apart: one building, one orbit
 
 
 def test_cli_joins_by_default_and_no_join_turns_it_off():

@@ -247,6 +247,19 @@ def test_independent_groups_split_far_buildings_only() -> None:
     assert sorted(len(g) for g in groups) == [10, 20]  # 10 faces per floorless box
 
 
+def test_each_building_of_one_job_reaches_the_target_on_its_own() -> None:
+    # two 6 x 4 x 4 m boxes 30 m apart: one job (< the separation), two buildings, two blocks.
+    # With the target over both, the first block ran until no candidate had support left: 59
+    # views (98.9 %) against 2 x 27
+    box = _building(0.0, (6.0, 4.0, 4.0))
+    one, _ = plan_viewpoints(box, CAM, PlanParams())
+    pair = trimesh.util.concatenate([box, _building(30.0, (6.0, 4.0, 4.0))])
+    two, s2 = plan_viewpoints(pair, CAM, PlanParams())
+    assert "independent_jobs" not in s2 and s2["image_blocks"] == 2
+    assert len(two) <= 2 * len(one) + 1
+    assert s2["reconstructed_pct"] >= 95.0
+
+
 def _campus(n: int, spacing: float) -> trimesh.Trimesh:
     return trimesh.util.concatenate([_building(spacing * k) for k in range(n)])
 
