@@ -11,7 +11,11 @@ they do is still free: the segment to a camera within that angle of Tn lies in i
 from Tc, the segment is the radius of the disk below towards the camera). `free_angles` gives
 each triangle that free angle, exactly up to its margins (the cone is widened, the free angle
 narrowed by `MARGIN_RAD`, the lower cap lowered to half the lift), so it errs only towards
-casting a ray.
+casting a ray. A neighbouring building within reach narrows the cones of the walls facing it,
+yet only segments that reach it can meet it: the near cone (`FreeCones`) is the free cone
+against the faces within `NEAR_FRACTION` of the reach, and it holds for segments shorter than
+the distance of the nearest farther face that enters it (no point of the segment from the
+lifted centre to a camera is farther from the centre than the camera, lift aside).
 
 The exact test of a face G against K(T): clip G to the half-space above the cap, project it
 from the apex onto the plane at unit height along Tn (a central projection maps segments to
@@ -24,22 +28,88 @@ Frames: local metres, like the mesh.
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
+import numba
+import numpy as np
+from scipy.spatial import cKDTree
+
+NEAR_FRACTION = 0.5  # faces nearer than this fraction of the reach make the near cone
+NEAR_MARGIN_M = 0.05  # the near cone's reach is shortened by this (float32 ray lengths)
 MARGIN_RAD = 0.01  # the cone is widened by this (float32 cheap tests admit slightly wider rays)
 PATCH_M = 2.0  # triangles of one face are grouped in cells of this size for the coarse test
-CHUNK = 1 << 16  # exact (triangle, face) tests per vectorised batch
 
 
-def _segment_dist2(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-    """(k,) squared distance of the 2-D segments qa -> qb ((2, k) each) from the origin."""
-    e = qb - qa
-    ee = e[0] * e[0] + e[1] * e[1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(ee > 0, -(qa[0] * e[0] + qa[1] * e[1]) / ee, 0.0)
-    s = np.clip(s, 0.0, 1.0)
-    px, py = qa[0] + s * e[0], qa[1] + s * e[1]
+@numba.njit(cache=True, nogil=True)
+def _segment_dist2(ax: float, ay: float, bx: float, by: float) -> float:
+    """Squared distance of the 2-D segment (ax, ay) -> (bx, by) from the origin."""
+    ex, ey = bx - ax, by - ay
+    ee = ex * ex + ey * ey
+    s = -(ax * ex + ay * ey) / ee if ee > 0 else 0.0
+    s = min(max(s, 0.0), 1.0)
+    px, py = ax + s * ex, ay + s * ey
     return px * px + py * py
+
+
+@numba.njit(cache=True, nogil=True)
+def _entry_tan2(apex: np.ndarray, axis: np.ndarray, tri: np.ndarray, cap_m: float) -> float:
+    """`cone_entry_tan2` of one cone (apex (3,), unit axis (3,)) and triangle (3, 3)."""
+    hx, hy = (1.0, 0.0) if abs(axis[0]) < 0.9 else (0.0, 1.0)
+    # u = axis x helper (helper (hx, hy, 0)), normalised; v = axis x u
+    ux, uy, uz = -axis[2] * hy, axis[2] * hx, axis[0] * hy - axis[1] * hx
+    un = np.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux / un, uy / un, uz / un
+    vx, vy, vz = (
+        axis[1] * uz - axis[2] * uy,
+        axis[2] * ux - axis[0] * uz,
+        axis[0] * uy - axis[1] * ux,
+    )
+    x, y, z = np.empty(3), np.empty(3), np.empty(3)
+    for q in range(3):
+        rx, ry, rz = tri[q, 0] - apex[0], tri[q, 1] - apex[1], tri[q, 2] - apex[2]
+        x[q] = rx * ux + ry * uy + rz * uz
+        y[q] = rx * vx + ry * vy + rz * vz
+        z[q] = rx * axis[0] + ry * axis[1] + rz * axis[2]
+    # The axis meets G above the cap: origin inside the orthographic (x, y) triangle.
+    d0, d1, d2 = x[1] * y[0] - y[1] * x[0], x[2] * y[1] - y[2] * x[1], x[0] * y[2] - y[0] * x[2]
+    area = d0 + d1 + d2
+    inside = (d0 >= 0 and d1 >= 0 and d2 >= 0) or (d0 <= 0 and d1 <= 0 and d2 <= 0)
+    if inside and area != 0:
+        if (d1 * z[0] + d2 * z[1] + d0 * z[2]) / area >= cap_m:  # barycentric height
+            return 0.0
+    elif inside and (z[0] >= cap_m or z[1] >= cap_m or z[2] >= cap_m):
+        return 0.0  # degenerate: conservative
+    r2 = np.inf
+    n_cut, cx, cy = 0, np.empty(2), np.empty(2)  # where edges cross the cap (for its edge)
+    for i in range(3):
+        j = (i + 1) % 3
+        za, zb = z[i], z[j]
+        above_i, above_j = za >= cap_m, zb >= cap_m
+        if not (above_i or above_j):
+            continue
+        s = (cap_m - za) / (zb - za) if za != zb else 0.0
+        s = min(max(s, 0.0), 1.0)
+        sa = 0.0 if above_i else s  # the part of the edge above the cap: [sa, sb]
+        sb = 1.0 if above_j else s
+        pza = max(za + sa * (zb - za), cap_m)
+        pzb = max(za + sb * (zb - za), cap_m)
+        ax_, ay_ = (x[i] + sa * (x[j] - x[i])) / pza, (y[i] + sa * (y[j] - y[i])) / pza
+        bx_, by_ = (x[i] + sb * (x[j] - x[i])) / pzb, (y[i] + sb * (y[j] - y[i])) / pzb
+        r2 = min(r2, _segment_dist2(ax_, ay_, bx_, by_))
+        if above_i != above_j and n_cut < 2:
+            cx[n_cut], cy[n_cut] = (bx_, by_) if above_i else (ax_, ay_)
+            n_cut += 1
+    if n_cut == 2:  # the cap's edge joins the two crossing points
+        r2 = min(r2, _segment_dist2(cx[0], cy[0], cx[1], cy[1]))
+    return r2
+
+
+@numba.njit(cache=True, nogil=True)
+def _entries_tan2(apex: np.ndarray, axis: np.ndarray, tri: np.ndarray, cap_m: float) -> np.ndarray:
+    out = np.empty(len(apex))
+    for k in range(len(apex)):
+        out[k] = _entry_tan2(apex[k], axis[k], tri[k], cap_m)
+    return out
 
 
 def cone_entry_tan2(
@@ -50,50 +120,12 @@ def cone_entry_tan2(
     axis meets the part above the cap, inf where no part is above it. The part above the cap,
     projected from the apex onto the plane at unit height, is a convex polygon; the cone of
     half-angle atan(r) is the disk of radius r there, so the least r is 0 when the polygon holds
-    the origin and otherwise the distance from the origin of its nearest edge."""
-    axis = np.asarray(axis, dtype=float)
-    helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    u = np.cross(axis, helper)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(axis, u)
-    rel = tri - apex[:, None, :]  # (k, 3 vertices, 3)
-    x, y, z = (np.einsum("kvi,ki->vk", rel, b) for b in (u, v, axis))  # (3, k) each
-    above = z >= cap_m
-    # The axis meets G above the cap: origin inside the orthographic (x, y) triangle.
-    d = [x[(i + 1) % 3] * y[i] - y[(i + 1) % 3] * x[i] for i in range(3)]
-    area = d[0] + d[1] + d[2]
-    inside = ((d[0] >= 0) & (d[1] >= 0) & (d[2] >= 0)) | ((d[0] <= 0) & (d[1] <= 0) & (d[2] <= 0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z_axis = (d[1] * z[0] + d[2] * z[1] + d[0] * z[2]) / area  # barycentric height
-    hit = inside & (area != 0) & (z_axis >= cap_m)
-    hit |= inside & (area == 0) & above.any(axis=0)  # degenerate: conservative
-    r2 = np.full(len(apex), np.inf)
-    cut = []  # points where the edges cross the cap, for the cap's own edge
-    for i in range(3):
-        j = (i + 1) % 3
-        za, zb = z[i], z[j]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            s = np.where(za != zb, (cap_m - za) / (zb - za), 0.0)
-        s = np.clip(s, 0.0, 1.0)
-        crosses = above[i] != above[j]
-        sa = np.where(above[i], 0.0, s)  # the part of the edge above the cap: [sa, sb]
-        sb = np.where(above[j], 1.0, s)
-        live = above[i] | above[j]
-        pts = []
-        for t in (sa, sb):
-            px, py = x[i] + t * (x[j] - x[i]), y[i] + t * (y[j] - y[i])
-            pz = np.maximum(za + t * (zb - za), cap_m)
-            pts.append(np.stack([px / pz, py / pz]))
-        np.minimum(r2, np.where(live, _segment_dist2(pts[0], pts[1]), np.inf), out=r2)
-        cut.append((crosses, np.where(above[i], pts[1], pts[0])))
-    # The cap's edge joins the two crossing points (exactly two edges cross when any does).
-    (c0, p0), (c1, p1), (c2, p2) = cut
-    a = np.where(c0, p0, p1)
-    b = np.where(c0 & c1, p1, p2)
-    cap_edge = c0.astype(int) + c1 + c2 == 2
-    np.minimum(r2, np.where(cap_edge, _segment_dist2(a, b), np.inf), out=r2)
-    r2[hit] = 0.0
-    return r2
+    the origin and otherwise the distance from the origin of its nearest edge. Compiled (numba),
+    one triangle at a time."""
+    as_f = [np.ascontiguousarray(a, dtype=float) for a in (apex, axis, tri)]
+    return _entries_tan2(
+        as_f[0].reshape(-1, 3), as_f[1].reshape(-1, 3), as_f[2].reshape(-1, 3, 3), float(cap_m)
+    )
 
 
 def cone_meets_triangle(
@@ -128,7 +160,8 @@ def _candidate_faces(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(patch, face) pairs where the face may meet the cone of some triangle of the patch: in
     front of the patch's face plane, within reach, and its bounding sphere meeting the cone
-    from the patch's bounding sphere (the union of its triangles' cones)."""
+    from the patch's bounding sphere (the union of its triangles' cones); by patch, then by
+    distance."""
     n_p = len(patch_face)
     count = np.bincount(patch, minlength=n_p)[:, None]
     pc = np.stack([np.bincount(patch, centres[:, k], n_p) for k in range(3)], 1) / count
@@ -137,11 +170,20 @@ def _candidate_faces(
     fc = tri.mean(axis=1)
     fr = np.linalg.norm(tri - fc[:, None, :], axis=2).max(axis=1)
     fn = face_normals
+    # the faces whose bounding spheres come within reach of each patch's (a superset of the
+    # reach test below), from a k-d tree of the face centres: work bounded by the neighbourhood
+    near = cKDTree(fc).query_ball_point(pc, reach_m + pr + fr.max(initial=0.0) + 1e-6)
+    pi = np.repeat(np.arange(n_p), [len(q) for q in near])
+    gi = np.concatenate([np.asarray(q, dtype=np.int64) for q in near] + [np.zeros(0, np.int64)])
+    order = np.lexsort((gi, pi))
+    pi, gi = pi[order], gi[order]
     # face-level: vertices of G above the plane of F (by more than half the cap)
-    height = np.einsum("gvi,fi->fgv", tri, fn) - np.einsum("fi,fi->f", tri[:, 0], fn)[:, None, None]
-    front = height.max(axis=2) >= 0.5 * cap_m
-    np.fill_diagonal(front, False)
-    pi, gi = np.nonzero(front[patch_face])
+    f = patch_face[pi]
+    height = (
+        np.einsum("kvi,ki->kv", tri[gi], fn[f]) - np.einsum("ki,ki->k", tri[f, 0], fn[f])[:, None]
+    )
+    front = (height.max(axis=1) >= 0.5 * cap_m) & (gi != f)
+    pi, gi = pi[front], gi[front]
     rel = fc[gi] - pc[pi]
     dist2 = np.einsum("ij,ij->i", rel, rel)
     rho = fr[gi] + pr[pi]
@@ -149,14 +191,10 @@ def _candidate_faces(
         rel, dist2, fn[patch_face[pi]], rho, np.cos(angle_rad), np.sin(angle_rad), reach_m
     )
     pi, gi, dist2 = pi[keep], gi[keep], dist2[keep]
-    # rank-major order (every patch's nearest face first, then its second, ...), so that a
-    # triangle whose cone a near face meets is settled by its first tests
+    # every patch's nearest face first, so that a triangle whose cone a near face meets is
+    # settled by its first tests
     by_patch = np.lexsort((dist2, pi))
-    first = np.searchsorted(pi[by_patch], pi[by_patch])
-    rank = np.empty(len(pi), dtype=np.int64)
-    rank[by_patch] = np.arange(len(pi)) - first
-    order = np.argsort(rank, kind="stable")
-    return pi[order], gi[order]
+    return pi[by_patch], gi[by_patch]
 
 
 def _sphere_meets_cone(
@@ -179,6 +217,30 @@ def _sphere_meets_cone(
     return (dist2 <= (reach_m + rho) ** 2) & ((dist2 <= rho * rho) | cone)
 
 
+@dataclass(frozen=True)
+class FreeCones:
+    """The free viewing cones of n triangles (`free_angles`): the segment from the lifted
+    centre of triangle t to a camera within `angle_rad[t]` of its normal is clear, and so is
+    one shorter than `near_m[t]` (from the centre to the camera) within `near_angle_rad[t]`."""
+
+    angle_rad: np.ndarray  # (n,) rad: free within the whole reach (negative: none)
+    near_angle_rad: np.ndarray  # (n,) rad: free within `near_m` (> angle_rad where near_m > 0)
+    near_m: np.ndarray  # (n,) m: 0 where the near cone is no wider
+
+    @classmethod
+    def whole(cls, n: int, angle_rad: float) -> FreeCones:
+        """n triangles whose viewing cones of `angle_rad` are wholly free."""
+        return cls(np.full(n, float(angle_rad)), np.full(n, float(angle_rad)), np.zeros(n))
+
+
+def _angle(entry2: np.ndarray, tan2_half: float, max_angle_rad: float) -> np.ndarray:
+    """(n,) rad: the free angle below the least squared entry tangents `entry2` (n,)."""
+    with np.errstate(divide="ignore"):
+        return np.where(
+            entry2 > tan2_half, float(max_angle_rad), np.arctan(np.sqrt(entry2)) - MARGIN_RAD
+        )
+
+
 def free_angles(
     centres: np.ndarray,
     normals: np.ndarray,
@@ -188,17 +250,21 @@ def free_angles(
     max_angle_rad: float,
     reach_m: float,
     lift_m: float,
-) -> np.ndarray:
-    """(n,) rad: the half-angle of the viewing cone of triangle t (centre (n, 3), unit normal
-    (n, 3), on mesh face `source` (n,); apex at the centre, axis the normal, above `lift_m` / 2,
-    within `reach_m`) that no face of the mesh (vertices (v, 3) m, faces (f, 3)) meets: a
-    segment from the lifted centre to a camera within that angle of the normal is clear.
-    `max_angle_rad` where no face meets the cone of `max_angle_rad` + `MARGIN_RAD` (the whole
-    viewing cone is free); else the least angle at which a face meets it, less `MARGIN_RAD`
-    (negative where a face meets the axis)."""
+) -> FreeCones:
+    """The viewing cones of triangles t (centre (n, 3), unit normal (n, 3), on mesh face
+    `source` (n,); apex at the centre, axis the normal, above `lift_m` / 2, within `reach_m`)
+    that no face of the mesh (vertices (v, 3) m, faces (f, 3)) meets: a segment from the lifted
+    centre to a camera within that angle of the normal is clear. `angle_rad`: `max_angle_rad`
+    where no face meets the cone of `max_angle_rad` + `MARGIN_RAD` (the whole viewing cone is
+    free); else the least angle at which a face meets it, less `MARGIN_RAD` (negative where a
+    face meets the axis). The near cone: the same against the faces that come within
+    `NEAR_FRACTION` of the reach of the centre (the building's own, where its neighbours are
+    farther), up to `near_m`, the least distance of a farther face that enters it, less
+    `NEAR_MARGIN_M` (distances of the faces' bounding spheres or planes: never more than the
+    face's)."""
     n = len(centres)
     if n == 0 or len(faces) == 0:
-        return np.full(n, float(max_angle_rad))
+        return FreeCones.whole(n, max_angle_rad)
     tri = np.asarray(vertices, dtype=float)[np.asarray(faces)]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
@@ -206,37 +272,129 @@ def free_angles(
     cap = 0.5 * lift_m
     patch, patch_face = _patches(centres, np.asarray(source, dtype=np.int64))
     pi, gi = _candidate_faces(centres, patch, patch_face, tri, fn, angle, reach_m, cap)
-    # expand (patch, face) to (triangle, face): the triangles of each patch
-    order = np.argsort(patch, kind="stable")
-    ptr = np.zeros(len(patch_face) + 1, dtype=np.int64)
-    np.cumsum(np.bincount(patch, minlength=len(patch_face)), out=ptr[1:])
-    per = ptr[pi + 1] - ptr[pi]
-    first = np.repeat(ptr[pi] - np.cumsum(per) + per, per)
-    ti = order[first + np.arange(int(per.sum()))]
-    gi = np.repeat(gi, per)
     tan2_half = float(np.tan(angle)) ** 2
+    entry2, near2, near_m = _entries(centres, normals, tri, fn, patch, pi, gi, angle, reach_m, cap)
+    far, near = _angle(entry2, tan2_half, max_angle_rad), _angle(near2, tan2_half, max_angle_rad)
+    wider = (near > far) & (near > 0)
+    near_m = np.where(wider, np.clip(np.minimum(near_m, reach_m) - NEAR_MARGIN_M, 0, None), 0.0)
+    return FreeCones(far, np.where(near_m > 0, near, far), near_m)
+
+
+def _entries(
+    centres: np.ndarray,
+    normals: np.ndarray,
+    tri: np.ndarray,
+    fn: np.ndarray,
+    patch: np.ndarray,
+    pi: np.ndarray,
+    gi: np.ndarray,
+    angle_rad: float,
+    reach_m: float,
+    cap_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n,) each: the least squared tangent at which a face meets the cone of triangle t
+    (centres (n, 3), normals (n, 3), in patches `patch` (n,); half-angle `angle_rad`, above
+    `cap_m`, within `reach_m`), of the faces `tri` (f, 3, 3) (unit normals `fn` (f, 3)) tried for
+    the patch's triangles in (patch, face) pairs `pi`, `gi` (by patch); the same of the near
+    faces (within `NEAR_FRACTION` of the reach); and the least distance from the centre of a
+    farther face that enters that near cone (m, inf: none). Each triangle tries its patch's
+    faces in order against its cones narrowed so far (`_try_faces`)."""
+    n, n_p = len(centres), int(patch.max(initial=-1)) + 1
     fc = tri.mean(axis=1)
     fr = np.linalg.norm(tri - fc[:, None, :], axis=2).max(axis=1)
-    # per triangle: the least squared tangent at which a face met the cone so far, and the
-    # cosine and sine of the cone a face must still meet to narrow it
-    entry2 = np.full(n, np.inf)
-    cos_t, sin_t = np.full(n, np.cos(angle)), np.full(n, np.sin(angle))
-    for s in range(0, len(ti), CHUNK):
-        t, g = ti[s : s + CHUNK], gi[s : s + CHUNK]
-        live = entry2[t] > 0  # a triangle whose axis a face meets needs no more tests
-        t, g = t[live], g[live]
-        rel = fc[g] - centres[t]
-        dist2 = np.einsum("ij,ij->i", rel, rel)
-        near = _sphere_meets_cone(rel, dist2, normals[t], fr[g], cos_t[t], sin_t[t], reach_m)
-        t, g = t[near], g[near]
-        r2 = cone_entry_tan2(centres[t], normals[t], tri[g], cap)
-        met = r2 <= tan2_half
-        t = t[met]
-        np.minimum.at(entry2, t, r2[met])
-        t = np.unique(t)
-        narrowed = np.arctan(np.sqrt(entry2[t]))
-        cos_t[t], sin_t[t] = np.cos(narrowed), np.sin(narrowed)
-    with np.errstate(divide="ignore"):
-        return np.where(
-            entry2 > tan2_half, float(max_angle_rad), np.arctan(np.sqrt(entry2)) - MARGIN_RAD
-        )
+    tri_ptr, face_ptr = np.zeros(n_p + 1, dtype=np.int64), np.zeros(n_p + 1, dtype=np.int64)
+    np.cumsum(np.bincount(patch, minlength=n_p), out=tri_ptr[1:])
+    np.cumsum(np.bincount(pi, minlength=n_p), out=face_ptr[1:])
+    out = np.full((3, n), np.inf)  # entry2, near2, near_m
+    _try_faces(
+        tri_ptr,
+        np.argsort(patch, kind="stable"),
+        face_ptr,
+        np.ascontiguousarray(gi, dtype=np.int64),
+        np.ascontiguousarray(centres, dtype=float),
+        np.ascontiguousarray(normals, dtype=float),
+        np.ascontiguousarray(tri, dtype=float),
+        fc,
+        fr,
+        np.ascontiguousarray(fn, dtype=float),
+        np.array([angle_rad, NEAR_FRACTION * reach_m, reach_m, cap_m], dtype=float),
+        out,
+    )
+    return out[0], out[1], out[2]
+
+
+@numba.njit(cache=True, nogil=True)
+def _try_faces(
+    tri_ptr: np.ndarray,
+    tris: np.ndarray,
+    face_ptr: np.ndarray,
+    faces: np.ndarray,
+    centres: np.ndarray,
+    normals: np.ndarray,
+    tri: np.ndarray,
+    fc: np.ndarray,
+    fr: np.ndarray,
+    fn: np.ndarray,
+    limits: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """`_entries`' pass: the triangles tris[tri_ptr[p]:tri_ptr[p + 1]] of each patch p try the
+    faces faces[face_ptr[p]:face_ptr[p + 1]] of tri (f, 3, 3) (bounding spheres: centres
+    fc (f, 3), radii fr (f,); unit normals fn (f, 3)) against their cones (apex centres (n, 3),
+    axis normals (n, 3); `limits`: half-angle, split, reach, cap), into out (3, n): entry2,
+    near2, near_m, inf on entry. The distance of a face from the apex: that of its bounding
+    sphere or its plane, the larger (no point of the face is nearer). A face nearer than the
+    split, or than near_m, is tried against the near cone (not once its axis is met,
+    near2 = 0), a farther one against the whole cone (not once entry2 = 0): a face outside a
+    cone is outside every narrower one, a face beyond the distance beyond every nearer one.
+    Its exact test (`_entry_tan2`) only where its bounding sphere comes within reach and
+    meets that cone (holds the apex, or its centre is within the half-angle + asin(radius /
+    distance) of the axis)."""
+    angle_rad, split, reach_m, cap_m = limits[0], limits[1], limits[2], limits[3]
+    tan2_half = np.tan(angle_rad) ** 2
+    cs = np.empty((2, 2))  # (cosine, sine) x (whole, near): the triangle's cones narrowed
+    for p in range(len(tri_ptr) - 1):
+        for q in range(tri_ptr[p], tri_ptr[p + 1]):
+            a = tris[q]
+            cs[0, :], cs[1, :] = np.cos(angle_rad), np.sin(angle_rad)
+            e2, n2, nm = np.inf, np.inf, np.inf
+            cx, cy, cz = centres[a, 0], centres[a, 1], centres[a, 2]
+            nx, ny, nz = normals[a, 0], normals[a, 1], normals[a, 2]
+            for i in range(face_ptr[p], face_ptr[p + 1]):
+                b = faces[i]
+                rx, ry, rz = fc[b, 0] - cx, fc[b, 1] - cy, fc[b, 2] - cz
+                dist2 = rx * rx + ry * ry + rz * rz
+                rho = fr[b]
+                if dist2 > (reach_m + rho) * (reach_m + rho):
+                    continue
+                plane = abs(
+                    (cx - tri[b, 0, 0]) * fn[b, 0]
+                    + (cy - tri[b, 0, 1]) * fn[b, 1]
+                    + (cz - tri[b, 0, 2]) * fn[b, 2]
+                )
+                d = max(np.sqrt(dist2) - rho, plane)
+                side = 1 if (d < split or d < nm) and n2 > 0 else 0
+                if side == 0 and not e2 > 0:
+                    continue
+                if dist2 > rho * rho:
+                    along = rx * nx + ry * ny + rz * nz
+                    if along < cs[0, side] * np.sqrt(dist2 - rho * rho) - cs[1, side] * rho:
+                        continue
+                r2 = _entry_tan2(centres[a], normals[a], tri[b], cap_m)
+                if not r2 <= tan2_half:
+                    continue
+                if r2 < e2:
+                    e2 = r2
+                    cs[0, 0], cs[1, 0] = (
+                        np.cos(np.arctan(np.sqrt(r2))),
+                        np.sin(np.arctan(np.sqrt(r2))),
+                    )
+                if d < split and r2 < n2:
+                    n2 = r2
+                    cs[0, 1], cs[1, 1] = (
+                        np.cos(np.arctan(np.sqrt(r2))),
+                        np.sin(np.arctan(np.sqrt(r2))),
+                    )
+                elif d >= split and r2 < n2 and d < nm:
+                    nm = d
+            out[0, a], out[1, a], out[2, a] = e2, n2, nm

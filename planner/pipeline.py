@@ -171,14 +171,14 @@ VIS_CHUNK = visibility.CULL_GROUP
 """Cameras per visibility chunk: one culling group, so a chunk's pairs are never concatenated
 from groups."""
 
-# caster, triangle centres, normals, camera, max angle (rad), max GSD (m), free angles (rad)
-VisArgs = tuple[RayCaster, np.ndarray, np.ndarray, Camera, float, float, np.ndarray | None]
+# caster, triangle centres, normals, camera, max angle (rad), max GSD (m), free viewing cones
+VisArgs = tuple[RayCaster, np.ndarray, np.ndarray, Camera, float, float, cones.FreeCones | None]
 
 
 def _estimate_pairs(vis_args: VisArgs, positions: np.ndarray, R: np.ndarray) -> int:
     """Visible pairs of all candidates, from the exact visibility of an even sample of them."""
     idx = budget.sample_cameras(len(positions))
-    caster, centres, normals, camera, max_angle, max_gsd, free_rad = vis_args
+    caster, centres, normals, camera, max_angle, max_gsd, free = vis_args
     n = sum(
         len(p)
         for _, p in visibility.iter_visible_pairs(
@@ -191,7 +191,7 @@ def _estimate_pairs(vis_args: VisArgs, positions: np.ndarray, R: np.ndarray) -> 
             max_angle,
             max_gsd,
             chunk=16,
-            free_rad=free_rad,
+            free=free,
         )
     )
     return int(n * len(positions) / max(len(idx), 1))
@@ -205,7 +205,7 @@ def _stream_visibility(
     progress: Progress | None,
 ) -> clustering.ReducedPairs:
     """Visibility of all candidates, streamed chunk by chunk into the compact histogram form."""
-    caster, centres, normals, camera, max_angle, max_gsd, free_rad = vis_args
+    caster, centres, normals, camera, max_angle, max_gsd, free = vis_args
     total = len(c)
 
     def vis_progress(start: int, n_pairs: int) -> None:
@@ -222,7 +222,7 @@ def _stream_visibility(
         max_angle,
         max_gsd,
         chunk=VIS_CHUNK,
-        free_rad=free_rad,
+        free=free,
     )
     return clustering.reduce_chunks(
         chunks,

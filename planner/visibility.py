@@ -20,6 +20,7 @@ from threadpoolctl import threadpool_limits
 
 from pnd_fly.errors import PlanningError
 from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.cones import FreeCones
 from pnd_fly.planner.raycast import RayCaster
 
 RAY_EPS_M = 0.01  # ray origins are lifted this far off the surface along the normal
@@ -193,6 +194,10 @@ class _Scene:
     # (n,) float32 squared cosine of the free angle of the triangles whose cone is free only
     # within it (`cones.free_angles`), inf for the others: no ray where along^2 >= it * dist^2
     free_cos2: np.ndarray | None
+    # (n,) float32 the same of the near cones (`cones.FreeCones.near_angle_rad`), inf where none,
+    # and (n,) m their reach: no ray either where the segment is shorter and along^2 >= it dist^2
+    near_cos2: np.ndarray | None
+    near_m: np.ndarray | None
 
     @classmethod
     def build(
@@ -204,16 +209,16 @@ class _Scene:
         max_angle_rad: float,
         max_depth_m: float,
         block_m: float,
-        free_rad: np.ndarray | None = None,
+        free_cones: FreeCones | None = None,
     ) -> _Scene:
         start = centres + RAY_EPS_M * normals
-        free = free_cos2 = None
-        if free_rad is not None:
-            free_rad = np.asarray(free_rad, dtype=float)
-            free = free_rad >= max_angle_rad
-            partial = (free_rad > 0) & ~free
-            free_cos2 = np.full(len(free_rad), np.inf, dtype=np.float32)
-            free_cos2[partial] = np.cos(free_rad[partial]) ** 2
+        free = free_cos2 = near_cos2 = near_m = None
+        if free_cones is not None:
+            free = free_cones.angle_rad >= max_angle_rad
+            free_cos2 = _cos2_within(free_cones.angle_rad, (free_cones.angle_rad > 0) & ~free)
+            near = (free_cones.near_m > 0) & (free_cones.near_angle_rad > 0)
+            near_cos2 = _cos2_within(free_cones.near_angle_rad, near)
+            near_m = np.where(near, free_cones.near_m, 0.0)
         return cls(
             caster,
             centres,
@@ -230,7 +235,16 @@ class _Scene:
             ray_start32=caster.to_scene32(start),
             free=free,
             free_cos2=free_cos2,
+            near_cos2=near_cos2,
+            near_m=near_m,
         )
+
+
+def _cos2_within(angle_rad: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """(n,) float32 squared cosine of `angle_rad` (n,) where `where` (n,) holds, inf elsewhere."""
+    out = np.full(len(angle_rad), np.inf, dtype=np.float32)
+    out[where] = np.cos(angle_rad[where]) ** 2
+    return out
 
 
 def _dense_tests(
@@ -390,6 +404,14 @@ def _occlude(
     d -= np.take(scene.ray_start, ti, axis=0)
     norm = np.einsum("ij,ij->i", d, d)
     np.sqrt(norm, out=norm)
+    if scene.near_m is not None and scene.near_cos2 is not None:
+        # within a near cone: every point of the segment is within norm + RAY_EPS_M of the
+        # centre (the ball holds both ends), closer than the faces that could narrow it
+        a, r2 = np.take(along, flat), np.take(dist2, flat)
+        cast_ray = (norm + RAY_EPS_M >= np.take(scene.near_m, ti)) | ~(
+            a * a >= np.take(scene.near_cos2, ti) * r2
+        )
+        flat, ti, d, norm = flat[cast_ray], ti[cast_ray], d[cast_ray], norm[cast_ray]
     # Unit directions: divided in float64, written as float32 in the same pass.
     unit = np.empty(d.shape, dtype=np.float32)
     np.divide(d, (norm if norm.all() else np.where(norm > 0, norm, 1.0))[:, None], out=unit)
@@ -439,16 +461,15 @@ def iter_visible_pairs(
     chunk: int = 128,
     block_m: float = 3.0,
     workers: int | None = None,
-    free_rad: np.ndarray | None = None,
+    free: FreeCones | None = None,
 ) -> Iterator[tuple[int, Pairs]]:
     """The pairs of `visible_pairs`, camera chunk by camera chunk, in camera order: yields
     (first camera of the chunk, its pairs with `cam` counted from that camera), the segments
     tested in `Pairs.n_tested` and the rays cast for them in `Pairs.n_cast`. Chunks run on `workers` threads (default: all CPUs), at most
     two chunks per thread ahead of the consumer, so memory stays bounded by what the consumer
-    keeps. `free_rad` (n,) rad: the free angle of each triangle's viewing cone
+    keeps. `free`: the free viewing cones of the triangles
     (`cones.free_angles` at `max_angle_rad` and `max_reach_m`): segments to the cameras within
-    it of the normal are clear without a ray cast, the same answer (`Pairs.n_cast` counts the
-    rays cast)."""
+    them are clear without a ray cast, the same answer (`Pairs.n_cast` counts the rays cast)."""
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
     Rs = np.asarray(R_world_from_cam, dtype=float).reshape(-1, 3, 3)
     centres = np.asarray(centres, dtype=float)
@@ -461,7 +482,7 @@ def iter_visible_pairs(
         max_angle_rad,
         max_gsd_m * camera.fx_px,
         block_m,
-        free_rad,
+        free,
     )
     starts = list(range(0, len(positions), chunk))
 
@@ -501,7 +522,7 @@ def visible_pairs(
     block_m: float = 3.0,
     max_pairs: int | None = None,
     workers: int | None = None,
-    free_rad: np.ndarray | None = None,
+    free: FreeCones | None = None,
 ) -> Pairs:
     """All (camera, triangle) pairs where camera k sees centre t: it projects inside the
     image, lies in front of the camera, the angle between the triangle normal and the ray to the
@@ -535,7 +556,7 @@ def visible_pairs(
         chunk,
         block_m,
         workers,
-        free_rad,
+        free,
     ):
         n_pairs += len(p)
         if max_pairs is not None and n_pairs > max_pairs:
