@@ -129,6 +129,8 @@ _SUMMED = (
     "match_graph_parts",
     "joining_views",
     "match_graph_parts_joined",
+    "predicted_registered_unjoined",
+    "predicted_registered",
     "reconstructable_triangles",
     "selected",
     "image_blocks",

@@ -58,6 +58,7 @@ GROUND_EXTENT_M = 40.0  # the ground beyond the mesh's bounds on every side
 GROUND_CELL_M = 2.0
 MAX_ANGLE_DEG = 80.0  # surface seen more obliquely than this from a view gives no features
 MAX_DEPTH_FACTOR = 4.0  # surface farther than this many viewing distances is ignored
+REGISTER_SHARE = 0.02  # share of an image matched with triangulated surface to register it
 
 
 @dataclass(frozen=True)
@@ -179,46 +180,66 @@ def surface_pairs(
     )
 
 
+@dataclass(frozen=True)
+class Links:
+    """The (view, surface triangle) observations of a set of views and the pairs of them SIFT
+    is predicted to match: two views' observations of one triangle at a transition tilt of at
+    most the limit (`links`)."""
+
+    cam: np.ndarray  # (p,) the view of each observation
+    px: np.ndarray  # (p,) its pixel area in that view's image
+    a: np.ndarray  # (q,) int32 observation indices of the matched pairs, a < b
+    b: np.ndarray
+
+    def image_areas(self, n: int) -> np.ndarray:
+        """(n, n): [i, j] the pixel area in image i of the surface views i and j both see
+        matchably (n views)."""
+        key = self.cam[self.a] * n + self.cam[self.b]
+        px = np.bincount(key, weights=self.px[self.a], minlength=n * n).reshape(n, n)
+        return px + np.bincount(key, weights=self.px[self.b], minlength=n * n).reshape(n, n).T
+
+
+def links(
+    pairs: visibility.Pairs,
+    surface: Surface,
+    R_world_from_cam: np.ndarray,
+    camera: Camera,
+    max_tilt: float = MAX_TILT,
+    max_instances: int = 2_000_000,
+) -> Links:
+    """The matchable observation pairs among `pairs` (`surface_pairs`). The (view, view,
+    triangle) instances are taken `max_instances` at a time (memory); those whose views' own
+    tilts (1 / cos of the angle to the normal) differ by more than `max_tilt` are dropped first
+    (for affine cameras the transition tilt is at least their ratio; the calibration above was
+    measured with this filter)."""
+    order = np.argsort(pairs.tri, kind="stable")
+    cam, tri = pairs.cam[order].astype(np.int64), pairs.tri[order].astype(np.int64)
+    J = image_jacobians(pairs, R_world_from_cam, surface.basis, camera)[order].astype(np.float32)
+    px = surface.areas[tri] * np.abs(J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0])
+    log_tilt = -np.log(np.maximum(pairs.cos_angle[order], np.float32(1e-6)))
+    found_a, found_b = [np.zeros(0, np.int32)], [np.zeros(0, np.int32)]
+    for e0, e1 in _chunks(tri, max_instances) if len(tri) else []:
+        a, b = _pair_instances(tri[e0:e1])
+        a, b = a + e0, b + e0
+        keep = np.abs(log_tilt[a] - log_tilt[b]) <= math.log(max_tilt)
+        a, b = a[keep], b[keep]
+        ok = _within_tilt(J[a], J[b], max_tilt)
+        found_a.append(a[ok].astype(np.int32))
+        found_b.append(b[ok].astype(np.int32))
+    return Links(cam, px, np.concatenate(found_a), np.concatenate(found_b))
+
+
 def image_areas(
     pairs: visibility.Pairs,
     surface: Surface,
     R_world_from_cam: np.ndarray,
     camera: Camera,
     max_tilt: float = MAX_TILT,
-    known: np.ndarray | None = None,
-    max_instances: int = 2_000_000,
 ) -> np.ndarray:
     """(n, n), n = len(R_world_from_cam): [i, j] the pixel area in image i of the surface views
-    i and j both see (`pairs`, `surface_pairs`) at a transition tilt of at most `max_tilt`.
-    `known` (k, k): these areas for the first k views, already counted (their instances are
-    skipped). The (view, view, triangle) instances are taken `max_instances` at a time
-    (memory); those whose views' own tilts (1 / cos of the angle to the normal) differ by more
-    than `max_tilt` are dropped first (for affine cameras the transition tilt is at least their
-    ratio; the calibration above was measured with this filter)."""
-    n, k = len(R_world_from_cam), 0 if known is None else len(known)
-    image_px = np.zeros((n, n))
-    if known is not None:
-        image_px[:k, :k] = known
-    if len(pairs) == 0:
-        return image_px
-    order = np.argsort(pairs.tri, kind="stable")
-    cam, tri = pairs.cam[order].astype(np.int64), pairs.tri[order].astype(np.int64)
-    J = image_jacobians(pairs, R_world_from_cam, surface.basis, camera)[order].astype(np.float32)
-    px = surface.areas[tri] * np.abs(J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0])
-    log_tilt = -np.log(np.maximum(pairs.cos_angle[order], np.float32(1e-6)))
-    for e0, e1 in _chunks(tri, max_instances):
-        a, b = _pair_instances(tri[e0:e1])
-        a, b = a + e0, b + e0
-        keep = np.abs(log_tilt[a] - log_tilt[b]) <= math.log(max_tilt)
-        if k:
-            keep &= (cam[a] >= k) | (cam[b] >= k)
-        a, b = a[keep], b[keep]
-        ok = _within_tilt(J[a], J[b], max_tilt)
-        a, b = a[ok], b[ok]
-        key = cam[a] * n + cam[b]  # px in image cam[a] of pair (cam[a], cam[b]), and in cam[b]
-        image_px += np.bincount(key, weights=px[a], minlength=n * n).reshape(n, n)
-        image_px += np.bincount(key, weights=px[b], minlength=n * n).reshape(n, n).T
-    return image_px
+    i and j both see (`pairs`, `surface_pairs`) at a transition tilt of at most `max_tilt`."""
+    found = links(pairs, surface, R_world_from_cam, camera, max_tilt)
+    return found.image_areas(len(R_world_from_cam))
 
 
 def shares_of(image_px: np.ndarray, camera: Camera) -> np.ndarray:
@@ -308,19 +329,131 @@ def bridge(shares: np.ndarray, n_plan: int) -> np.ndarray:
     return np.flatnonzero(net[n_plan:]) + n_plan
 
 
+class Registration:
+    """Incremental SfM's registration, simulated on `Links` (n views): a view registers once
+    the observations it matches with *triangulated* observations of registered views (those
+    matched with another registered view: 2D-3D correspondences) cover `REGISTER_SHARE` of its
+    image. Measured against COLMAP (exhaustive matching) on 13 networks: the registered counts
+    agree on the 24 x 12 x 10 m box (37 of 42, its east wall's five fronto views linked to the
+    rest by one view only), the 10 x 10 x 30 m box unjoined (17 of 48, 4 models), `block`
+    joined by shortest paths alone (40 of 45) and every fully registered suite plan; it is
+    pessimistic on the tower's roof (42 of 49 where COLMAP registered 49)."""
+
+    def __init__(self, found: Links, n: int) -> None:
+        self.cam, self.px, self.n = found.cam, found.px / 1.0, n
+        src = np.concatenate([found.a, found.b])
+        order = np.argsort(src, kind="stable")
+        self.dst = np.concatenate([found.b, found.a])[order].astype(np.int64)
+        self.ptr = np.searchsorted(src[order], np.arange(len(self.cam) + 1))
+        self.obs = np.argsort(self.cam, kind="stable")
+        self.cam_ptr = np.searchsorted(self.cam[self.obs], np.arange(n + 1))
+        self.registered = np.zeros(n, dtype=bool)
+        self.done = np.zeros(len(self.cam), dtype=bool)  # triangulated observations
+        self.got = np.zeros(len(self.cam), dtype=bool)  # matched with a triangulated one
+        self.score = np.zeros(n)  # share of each image matched with triangulated surface
+
+    def _linked(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The links (source, destination observation) of the observations `obs`."""
+        start, count = self.ptr[obs], self.ptr[obs + 1] - self.ptr[obs]
+        first = np.repeat(np.cumsum(count) - count, count)
+        return np.repeat(obs, count), self.dst[
+            np.repeat(start, count) + np.arange(first.size) - first
+        ]
+
+    def add(self, view: int) -> None:
+        """Register `view`: its links to registered views triangulate both ends, and whatever
+        is matched with a newly triangulated observation counts for its (unregistered) view."""
+        self.registered[view] = True
+        src, dst = self._linked(self.obs[self.cam_ptr[view] : self.cam_ptr[view + 1]])
+        hit = self.registered[self.cam[dst]]
+        new = np.unique(np.concatenate([src[hit], dst[hit]]))
+        new = new[~self.done[new]]
+        self.done[new] = True
+        _, other = self._linked(new)
+        other = np.unique(other[~self.registered[self.cam[other]] & ~self.got[other]])
+        self.got[other] = True
+        self.score += np.bincount(self.cam[other], weights=self.px[other], minlength=self.n)
+
+    def grow(self, members: np.ndarray, image_px: float) -> list[int]:
+        """Register, best first, the `members` (bool (n,)) that reach `REGISTER_SHARE` of
+        `image_px`, until none does; returns them in order."""
+        order: list[int] = []
+        while True:
+            score = np.where(members & ~self.registered, self.score, -1.0)
+            view = int(np.argmax(score))
+            if score[view] < REGISTER_SHARE * image_px:
+                return order
+            self.add(view)
+            order.append(view)
+
+
+def registered(
+    found: Links, shares: np.ndarray, members: np.ndarray, image_px: float
+) -> Registration:
+    """The simulated model grown from the best-matched pair of the largest part of `members`."""
+    reg = Registration(found, len(shares))
+    main = parts(shares, members) == 0
+    best = np.where(main[:, None] & main[None, :], shares, -1.0)
+    a, b = np.unravel_index(int(np.argmax(best)), best.shape)
+    if best[a, b] >= MIN_SHARE:
+        reg.add(int(a))
+        reg.add(int(b))
+        reg.grow(members, image_px)
+    return reg
+
+
+def reinforce(
+    found: Links, shares: np.ndarray, n_plan: int, net: np.ndarray, image_px: float
+) -> tuple[np.ndarray, int]:
+    """`net` (bool over the plan's n_plan views and the pool's after them) with the pool views
+    the simulated registration (`Registration`) needs for the plan's views to register: when
+    it stops, the registrable pool view nearest (in pool views) to a plan view not yet
+    registered is added, and so on; additions after the last that let a plan view in are
+    dropped. Returns the new `net` and the number of its views in the simulated model."""
+    net = net.copy()
+    reg = registered(found, shares, net, image_px)
+    n_registered = int(reg.registered.sum())
+    is_plan = np.arange(len(net)) < n_plan
+    cost = np.where(net, 1e-6, 1.0)
+    graph = csr_matrix((shares >= MIN_SHARE) * cost[None, :])
+    added: list[int] = []
+    kept = 0
+    while reg.registered.any():
+        waiting = is_plan & ~reg.registered
+        if not waiting.any():
+            break
+        ready = ~net & ~reg.registered & (reg.score >= REGISTER_SHARE * image_px)
+        dist = dijkstra(graph, indices=np.flatnonzero(waiting), min_only=True)
+        ready &= np.isfinite(dist)
+        if not ready.any():
+            break
+        cand = np.flatnonzero(ready)
+        view = int(cand[np.lexsort((-reg.score[cand], dist[cand]))[0]])
+        net[view] = True
+        added.append(view)
+        reg.add(view)
+        if is_plan[reg.grow(net, image_px)].any():
+            kept, n_registered = len(added), int(reg.registered.sum())
+    net[added[kept:]] = False
+    return net, n_registered
+
+
 @dataclass(frozen=True)
 class Joined:
-    """The orbit views `join` adds, and the predicted parts before and after."""
+    """The orbit views `join` adds, the predicted parts before and after, and the views the
+    simulated registration places in one model (`Registration`) before and after."""
 
     positions_local_m: np.ndarray  # (a, 3)
     R_world_from_cam: np.ndarray  # (a, 3, 3)
     parts_before: int
     parts_after: int
+    registered_before: int
+    registered_after: int
 
     @classmethod
-    def none(cls, parts: int) -> Joined:
+    def none(cls, parts: int, registered: int) -> Joined:
         """No view added to a graph of `parts` parts."""
-        return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), parts, parts)
+        return cls(np.zeros((0, 3)), np.zeros((0, 3, 3)), parts, parts, registered, registered)
 
 
 def join(
@@ -353,12 +486,14 @@ def join(
             pose = (positions[mine], R_world_from_cam[mine])
             each.append(join_building(building, caster, camera, *pose, ground_z_m, orbit, mesh))
     if not each:
-        return Joined.none(0)
+        return Joined.none(0, 0)
     return Joined(
         np.concatenate([j.positions_local_m for j in each]),
         np.concatenate([j.R_world_from_cam for j in each]),
         sum(j.parts_before for j in each),
         sum(j.parts_after for j in each),
+        sum(j.registered_before for j in each),
+        sum(j.registered_after for j in each),
     )
 
 
@@ -394,27 +529,41 @@ def join_building(
 ) -> Joined:
     """The views of the orbit of `mesh` (`planner.orbit.plan_orbit_layout` at `orbit` = (gsd,
     margin, min height, front overlap); built only when the predicted match graph of the views
-    at `positions` (n, 3), `R_world_from_cam` on the surface of `mesh` has several parts) that
-    join them (`bridge`). `scene`: the whole scene when `mesh` is one building of it
-    (`orbit_pool`)."""
+    at `positions` (n, 3), `R_world_from_cam` on the surface of `mesh` has several parts or the
+    simulated registration leaves some of them out) that join them: first `bridge`, then
+    `reinforce`. `scene`: the whole scene when `mesh` is one building of it (`orbit_pool`)."""
     distance_m = camera.distance_for_gsd(orbit[0])
+    image_px = float(camera.width_px * camera.height_px)
     surface = Surface.of(mesh, ground_z_m)
+    n = len(positions)
     plan = surface_pairs(caster, surface, positions, R_world_from_cam, camera, distance_m)
-    plan_px = image_areas(plan, surface, R_world_from_cam, camera)
-    n_before = n_parts(shares_of(plan_px, camera), np.ones(len(plan_px), dtype=bool))
+    found = links(plan, surface, R_world_from_cam, camera)
+    shares = shares_of(found.image_areas(n), camera)
+    everyone = np.ones(n, dtype=bool)
+    n_before = n_parts(shares, everyone)
     if n_before <= 1:
-        return Joined.none(n_before)
+        reg_before = int(registered(found, shares, everyone, image_px).registered.sum())
+        if reg_before == n:
+            return Joined.none(n_before, reg_before)
     pool_pos, pool_R = orbit_pool(mesh, camera, orbit, scene)
     if len(pool_pos) == 0:  # no orbit around this mesh (a flat footprint): as is
-        return Joined.none(n_before)
+        reg_before = int(registered(found, shares, everyone, image_px).registered.sum())
+        return Joined.none(n_before, reg_before)
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
-    n = len(positions)
     both = visibility.Pairs.concat([plan, pool], [0, n])
     R = np.concatenate([R_world_from_cam, pool_R])
-    shares = shares_of(image_areas(both, surface, R, camera, known=plan_px), camera)
-    add = bridge(shares, n)
-    n_after = n_parts(shares, np.isin(np.arange(len(shares)), np.r_[np.arange(n), add]))
-    return Joined(pool_pos[add - n], pool_R[add - n], n_before, n_after)
+    found = links(both, surface, R, camera)
+    shares = shares_of(found.image_areas(len(R)), camera)
+    is_plan = np.arange(len(R)) < n
+    # the pool views never register unless members: the same model as the plan's alone
+    reg_before = int(registered(found, shares, is_plan, image_px).registered.sum())
+    net, reg_after = reinforce(
+        found, shares, n, is_plan | np.isin(np.arange(len(R)), bridge(shares, n)), image_px
+    )
+    add = np.flatnonzero(net[n:]) + n
+    return Joined(
+        pool_pos[add - n], pool_R[add - n], n_before, n_parts(shares, net), reg_before, reg_after
+    )
 
 
 def orbit_pool(

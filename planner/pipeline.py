@@ -546,7 +546,7 @@ def _finish(
     if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
         c = _near_ground(c, k, camera, ground_z, params.far_ground_m)
     n_turned = int(np.count_nonzero(c.pitch_rad[k] != pitch_before))
-    joined = matchgraph.Joined.none(0)
+    joined = matchgraph.Joined.none(0, 0)  # not predicted
     if params.join_parts:
         with timer.stage("match graph"):
             joined = matchgraph.join(
@@ -556,7 +556,7 @@ def _finish(
             )  # fmt: skip
     n_join = len(joined.positions_local_m)
     if params.views is not None and n_join >= params.views:
-        joined, n_join = matchgraph.Joined.none(joined.parts_before), 0  # no room under the cap
+        joined, n_join = matchgraph.Joined.none(joined.parts_before, joined.registered_before), 0
     if params.views is not None and len(k) + n_join > params.views:
         k = k[: params.views - n_join]
     vps = _viewpoints(c, k, support0)
@@ -566,6 +566,8 @@ def _finish(
         "match_graph_parts": joined.parts_before,
         "joining_views": n_join,
         "match_graph_parts_joined": joined.parts_after,
+        "predicted_registered_unjoined": joined.registered_before,
+        "predicted_registered": joined.registered_after,
         "selected": len(vps),
     }
 

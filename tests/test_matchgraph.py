@@ -117,13 +117,43 @@ def test_bridge_joins_parts_through_few_pool_views_with_a_straddling_one_per_ste
     assert mg.bridge(_graph(11, [*MAIN, *SIDE, (9, 10)]), 7).tolist() == []  # no pool path
 
 
+def _links(obs_cams: list[int], matched: list[tuple[int, int]], px: float = 0.1) -> mg.Links:
+    """Links of observations (one per entry of `obs_cams`, each covering `px` of an image of
+    1 pixel) and the matched observation pairs `matched`."""
+    a, b = np.array(matched, dtype=np.int32).T
+    return mg.Links(np.array(obs_cams), np.full(len(obs_cams), px), a, b)
+
+
+# observations 0-2 of views 0-2 at one triangle, all matched (a 3D point); view 3's only
+# observation 3 matches view 2's observation 4 of another triangle that no other view sees
+CHAIN = _links([0, 1, 2, 3, 2], [(0, 1), (0, 2), (1, 2), (3, 4)])
+
+
+def test_a_view_registers_through_triangulated_points_not_through_a_lone_match():
+    shares = _graph(4, [(0, 1), (0, 2), (1, 2), (2, 3)]) * 0.1
+    reg = mg.registered(CHAIN, shares, np.ones(4, dtype=bool), 1.0)
+    assert reg.registered.tolist() == [True, True, True, False]  # 3 matches 2, untriangulated
+    # a view 4 that also sees the second triangle (observation 5) triangulates it: 3 registers
+    both = _links([0, 1, 2, 3, 2, 4, 4], [(0, 1), (0, 2), (1, 2), (3, 4), (3, 5), (4, 5), (2, 6)])
+    shares5 = _graph(5, [(0, 1), (0, 2), (1, 2), (2, 3), (3, 4), (2, 4)]) * 0.1
+    members = np.arange(5) < 4
+    assert mg.registered(both, shares5, members, 1.0).registered.tolist() == [1, 1, 1, 0, 0]
+    net, n_registered = mg.reinforce(both, shares5, 4, members, 1.0)
+    assert net.tolist() == [True] * 5 and n_registered == 5  # the pool view 4 lets view 3 in
+    assert mg.registered(both, shares5, net, 1.0).registered.all()
+    useless = _links([0, 1, 2, 3, 2, 4], [(0, 1), (0, 2), (1, 2), (3, 4), (2, 5)])
+    net, n_registered = mg.reinforce(useless, shares5, 4, members, 1.0)
+    assert net.tolist() == [1, 1, 1, 1, 0] and n_registered == 3  # 4 dropped: it lets none in
+
+
 def test_plan_of_a_flat_roofed_box_joins_its_walls_and_roof_with_orbit_views():
     box = box_building((16, 16, 15))
     params = PlanParams()
     vps, summary = plan_viewpoints(box, CAM, params)
     assert summary["match_graph_parts"] > 1  # fronto views of each wall and the roof apart
     assert summary["match_graph_parts_joined"] == 1 and summary["joining_views"] >= 1
-    assert summary["selected"] == len(vps)
+    assert summary["selected"] == len(vps) == summary["predicted_registered"]
+    assert summary["predicted_registered_unjoined"] < len(vps) - summary["joining_views"]
     joining = [v for v in vps if v.triangle == -1]
     assert len(joining) == summary["joining_views"]
     assert [v.id for v in vps] == list(range(len(vps)))
