@@ -11,8 +11,10 @@ import trimesh
 from scenes import gabled_house
 
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.evaluation.sfm import covisible_pairs, run_sfm_check, umeyama
+from pnd_fly.planner.evaluation.render import with_ground_plane
+from pnd_fly.planner.evaluation.sfm import covisible_pairs, match_pairs, run_sfm_check, umeyama
 from pnd_fly.planner.orbit import plan_orbit
+from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch
 
 CAM = Camera("test", 640, 480, 6.4, 0.01, 640.0, 640.0, 320.0, 240.0)
 HAVE_PYCOLMAP = importlib.util.find_spec("pycolmap") is not None
@@ -36,6 +38,19 @@ def test_covisible_pairs() -> None:
     visible[3, 95:] = True  # 3 overlaps nobody
     pairs = covisible_pairs(visible, 0.1, 5)
     assert {tuple(p) for p in pairs} == {(0, 1), (1, 2)}
+
+
+def test_pairs_to_match_include_views_that_share_only_ground() -> None:
+    house = gabled_house()
+    # views 0, 1 look at the same wall; views 2, 3 straight down at the ground 25 m beside it
+    pos = np.array([[0.0, -15, 3], [2, -15, 3], [25, 0, 12], [26, 0, 12]])
+    yaw_pitch = [(np.pi / 2, 0.0), (np.pi / 2, 0.0), (0.0, -np.pi / 2), (0.0, -np.pi / 2)]
+    R = np.array([R_world_from_cam_from_yaw_pitch(y, p)[0] for y, p in yaw_pitch])
+    args = (None, 0.1, 80.0, 5)
+    only_building = match_pairs(pos, R, CAM, house, house, *args)
+    assert {tuple(p) for p in only_building} == {(0, 1)}
+    scene = with_ground_plane(house, half_extent_m=40.0)
+    assert {(0, 1), (2, 3)} <= {tuple(p) for p in match_pairs(pos, R, CAM, house, scene, *args)}
 
 
 @pytest.mark.sfm

@@ -9,7 +9,10 @@ the camera's intrinsics scaled by 1/downscale) and the renders go through COLMAP
 2. matching: exhaustive for up to `exhaustive_max_views` images, otherwise the image pairs whose
    planned views see common surface (`covisible_pairs` on the evaluation's visibility of
    triangle centres; like spatial matching with pose priors, but aware of where the cameras
-   look), at most `max_pairs_per_view` best partners per view;
+   look), at most `max_pairs_per_view` best partners per view, once on the building and once
+   on the rendered scene with its ground (the union: views of two walls can share only
+   ground; building pairs alone left a 24 x 12 x 10 m box at 33 of 43 registered, 73.6 %
+   complete, where every pair matched gives 43 of 43, 97.75 %);
 3. incremental mapping with the intrinsics held fixed (no focal, principal point or extra
    parameter refinement); the largest model is kept;
 4. alignment of the model to the mesh frame by the registered camera centres (similarity,
@@ -52,6 +55,8 @@ from pnd_fly.planner.evaluation.render import render_view, with_ground_plane
 from pnd_fly.planner.raycast import RayCaster
 
 log = logging.getLogger(__name__)
+
+GROUND_EDGE_M = 2.0  # the rendered scene's faces for the ground pairs (building and ground)
 
 Progress = Callable[[str, int, int], None]
 """progress(stage, done, total): called as work advances (stage names: render, features,
@@ -177,6 +182,32 @@ def covisible_pairs(
     return np.stack([i, j], axis=1)
 
 
+def match_pairs(
+    pos: np.ndarray,
+    rot: np.ndarray,
+    camera: Camera,
+    mesh: trimesh.Trimesh,
+    scene: trimesh.Trimesh,
+    visible: np.ndarray | None,
+    min_shared_fraction: float,
+    max_angle_deg: float,
+    max_per_view: int,
+) -> np.ndarray:
+    """(p, 2) the image pairs to match (module docstring, step 2): `covisible_pairs` on the
+    building (`visible`, default `evaluate_views` of `mesh` at `max_angle_deg`) and, where the
+    rendered `scene` adds ground, on the scene too (faces of `GROUND_EDGE_M`), united."""
+    if visible is None:
+        visible = evaluate_views(pos, rot, camera, mesh, max_angle_deg=max_angle_deg).visible
+    pairs = covisible_pairs(visible, min_shared_fraction, max_per_view)
+    if scene is not mesh:
+        seen = evaluate_views(
+            pos, rot, camera, scene, max_edge_m=GROUND_EDGE_M, max_angle_deg=max_angle_deg
+        ).visible
+        more = covisible_pairs(seen, min_shared_fraction, max_per_view)
+        pairs = np.unique(np.concatenate([pairs, more]), axis=0)
+    return pairs
+
+
 def run_sfm_check(
     positions_local_m: np.ndarray,
     R_world_from_cam: np.ndarray,
@@ -273,6 +304,7 @@ def run_sfm_check(
             pos,
             rot,
             mesh,
+            scene,
             visible,
             exhaustive_max_views,
             min_shared_fraction,
@@ -319,6 +351,7 @@ def _colmap(
     pos: np.ndarray,
     rot: np.ndarray,
     mesh: trimesh.Trimesh,
+    scene: trimesh.Trimesh,
     visible: np.ndarray | None,
     exhaustive_max_views: int,
     min_shared_fraction: float,
@@ -365,11 +398,10 @@ def _colmap(
         report("matching", 0, pairs_matched)
         pycolmap.match_exhaustive(db, matching_options=matching, device=pycolmap.Device.cpu)
     else:
-        if visible is None:
-            visible = evaluate_views(
-                pos, rot, camera, mesh, max_angle_deg=pair_max_angle_deg
-            ).visible
-        pairs = covisible_pairs(visible, min_shared_fraction, max_pairs_per_view)
+        pairs = match_pairs(
+            pos, rot, camera, mesh, scene, visible, min_shared_fraction, pair_max_angle_deg,
+            max_pairs_per_view,
+        )  # fmt: skip
         pairs_matched = len(pairs)
         report("matching", 0, pairs_matched)
         pair_file = work / "pairs.txt"
