@@ -340,7 +340,7 @@ class Registration:
     pessimistic on the tower's roof (42 of 49 where COLMAP registered 49)."""
 
     def __init__(self, found: Links, n: int) -> None:
-        self.cam, self.px, self.n = found.cam, found.px / 1.0, n
+        self.cam, self.px, self.n = found.cam, found.px, n
         src = np.concatenate([found.a, found.b])
         order = np.argsort(src, kind="stable")
         self.dst = np.concatenate([found.b, found.a])[order].astype(np.int64)
@@ -539,30 +539,27 @@ def join_building(
     plan = surface_pairs(caster, surface, positions, R_world_from_cam, camera, distance_m)
     found = links(plan, surface, R_world_from_cam, camera)
     shares = shares_of(found.image_areas(n), camera)
-    everyone = np.ones(n, dtype=bool)
-    n_before = n_parts(shares, everyone)
-    if n_before <= 1:
-        reg_before = int(registered(found, shares, everyone, image_px).registered.sum())
-        if reg_before == n:
-            return Joined.none(n_before, reg_before)
+    n_before = n_parts(shares, np.ones(n, dtype=bool))
+    if n < 2:  # a lone view makes no model
+        return Joined.none(n_before, 0)
+    alone = int(registered(found, shares, np.ones(n, dtype=bool), image_px).registered.sum())
+    if n_before <= 1 and alone == n:
+        return Joined.none(n_before, alone)
     pool_pos, pool_R = orbit_pool(mesh, camera, orbit, scene)
     if len(pool_pos) == 0:  # no orbit around this mesh (a flat footprint): as is
-        reg_before = int(registered(found, shares, everyone, image_px).registered.sum())
-        return Joined.none(n_before, reg_before)
+        return Joined.none(n_before, alone)
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
     both = visibility.Pairs.concat([plan, pool], [0, n])
     R = np.concatenate([R_world_from_cam, pool_R])
     found = links(both, surface, R, camera)
     shares = shares_of(found.image_areas(len(R)), camera)
     is_plan = np.arange(len(R)) < n
-    # the pool views never register unless members: the same model as the plan's alone
-    reg_before = int(registered(found, shares, is_plan, image_px).registered.sum())
     net, reg_after = reinforce(
         found, shares, n, is_plan | np.isin(np.arange(len(R)), bridge(shares, n)), image_px
     )
     add = np.flatnonzero(net[n:]) + n
     return Joined(
-        pool_pos[add - n], pool_R[add - n], n_before, n_parts(shares, net), reg_before, reg_after
+        pool_pos[add - n], pool_R[add - n], n_before, n_parts(shares, net), alone, reg_after
     )
 
 
