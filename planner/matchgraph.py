@@ -58,7 +58,7 @@ GROUND_EXTENT_M = 40.0  # the ground beyond the mesh's bounds on every side
 GROUND_CELL_M = 2.0
 MAX_ANGLE_DEG = 80.0  # surface seen more obliquely than this from a view gives no features
 MAX_DEPTH_FACTOR = 4.0  # surface farther than this many viewing distances is ignored
-REGISTER_SHARE = 0.03  # share of an image matched with triangulated surface to register it
+REGISTER_SHARE = 0.04  # share of an image matched with triangulated surface to register it
 
 
 @dataclass(frozen=True)
@@ -333,13 +333,15 @@ class Registration:
     """Incremental SfM's registration, simulated on `Links` (n views): a view registers once
     the observations it matches with *triangulated* observations of registered views (those
     matched with another registered view: 2D-3D correspondences) cover `REGISTER_SHARE` of its
-    image. Measured against COLMAP on 14 networks: the registered counts agree on the
+    image. Measured against COLMAP on 15 networks: the registered counts agree on the
     24 x 12 x 10 m box (37 of 42 with every pair matched, its east wall's five fronto views
     linked to the rest by one view only), a 30 x 14 m warehouse (46 of 55, 2 models: its south
-    wall linked by one view), the 10 x 10 x 30 m box unjoined (17 of 48, 4 models), `block`
-    joined by shortest paths alone (40 of 45) and the fully registered suite plans but two: it
-    is pessimistic on the tower's roof (42 of 49 where COLMAP registered 49) and on `tall` (62
-    of 76; 76). At 0.02 it registered the warehouse's 55 (optimistic), at 0.05 `tall`'s 15."""
+    wall linked by one view; at 0.02 the simulation registered all 55), a stepped 20 x 20 m
+    building (38 of 43; at 0.03 all 43), the 10 x 10 x 30 m box unjoined (17 of 48, 4 models),
+    `block` joined by shortest paths alone (40 of 45) and the fully registered suite plans but
+    two: it is pessimistic on the tower's roof (42 of 49 where COLMAP registered 49) and on
+    `tall` (46 of 76; 76). Pessimism costs an orbit view or two (`reinforce`), optimism a
+    model that falls apart."""
 
     def __init__(self, found: Links, n: int) -> None:
         self.cam, self.px, self.n = found.cam, found.px, n
