@@ -195,7 +195,8 @@ class _Scene:
     # within it (`cones.free_angles`), inf for the others: no ray where along^2 >= it * dist^2
     free_cos2: np.ndarray | None
     # (n,) float32 the same of the near cones (`cones.FreeCones.near_angle_rad`), inf where none,
-    # and (n,) m their reach: no ray either where the segment is shorter and along^2 >= it dist^2
+    # and (n,) m their reach (0: none): no ray either where the segment is shorter and
+    # along^2 >= it dist^2 (`_beyond_near_cones`); None where no triangle has a near cone
     near_cos2: np.ndarray | None
     near_m: np.ndarray | None
 
@@ -217,8 +218,9 @@ class _Scene:
             free = free_cones.angle_rad >= max_angle_rad
             free_cos2 = _cos2_within(free_cones.angle_rad, (free_cones.angle_rad > 0) & ~free)
             near = (free_cones.near_m > 0) & (free_cones.near_angle_rad > 0)
-            near_cos2 = _cos2_within(free_cones.near_angle_rad, near)
-            near_m = np.where(near, free_cones.near_m, 0.0)
+            if near.any():  # else no pair needs the near test
+                near_cos2 = _cos2_within(free_cones.near_angle_rad, near)
+                near_m = np.where(near, free_cones.near_m, 0.0)
         return cls(
             caster,
             centres,
@@ -399,19 +401,13 @@ def _occlude(
     flat = np.flatnonzero(cast)
     ci = flat // len(sub)
     ti = np.take(sub, flat - ci * len(sub))
+    if scene.near_m is not None:
+        flat, ci, ti = _beyond_near_cones(scene, C, flat, ci, ti, along, dist2)
     # Rays from the lifted triangle centres to the cameras (camera-major).
     d = np.take(C, ci, axis=0)  # np.take: ~3x faster than fancy indexing of rows
     d -= np.take(scene.ray_start, ti, axis=0)
     norm = np.einsum("ij,ij->i", d, d)
     np.sqrt(norm, out=norm)
-    if scene.near_m is not None and scene.near_cos2 is not None:
-        # within a near cone: every point of the segment is within norm + RAY_EPS_M of the
-        # centre (the ball holds both ends), closer than the faces that could narrow it
-        a, r2 = np.take(along, flat), np.take(dist2, flat)
-        cast_ray = (norm + RAY_EPS_M >= np.take(scene.near_m, ti)) | ~(
-            a * a >= np.take(scene.near_cos2, ti) * r2
-        )
-        flat, ti, d, norm = flat[cast_ray], ti[cast_ray], d[cast_ray], norm[cast_ray]
     # Unit directions: divided in float64, written as float32 in the same pass.
     unit = np.empty(d.shape, dtype=np.float32)
     np.divide(d, (norm if norm.all() else np.where(norm > 0, norm, 1.0))[:, None], out=unit)
@@ -420,6 +416,36 @@ def _occlude(
     )
     np.put(ok, flat[~seg_clear], False)  # flat indices, in place whatever the layout
     return len(flat)
+
+
+def _beyond_near_cones(
+    scene: _Scene,
+    C: np.ndarray,
+    flat: np.ndarray,
+    ci: np.ndarray,
+    ti: np.ndarray,
+    along: np.ndarray,
+    dist2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs (flat indices into the (c, m) float32 along-normal and squared distances
+    `along`, `dist2`; cameras `ci` of C (c, 3), triangles `ti`) whose segment is not within its
+    triangle's near cone (`cones.FreeCones`): within it, every point of the segment is within
+    its length + RAY_EPS_M of the centre (the ball holds both ends), nearer than the faces
+    that could narrow the cone. Only the pairs of triangles with a near cone are tested."""
+    near_m = np.take(scene.near_m, ti)  # type: ignore[arg-type]
+    q = np.flatnonzero(near_m > 0)
+    if len(q) == 0:
+        return flat, ci, ti
+    d = np.take(C, ci[q], axis=0)
+    d -= np.take(scene.ray_start, ti[q], axis=0)
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    a, r2 = np.take(along, flat[q]), np.take(dist2, flat[q])
+    within = (length + RAY_EPS_M < near_m[q]) & (
+        a * a >= np.take(scene.near_cos2, ti[q]) * r2  # type: ignore[arg-type]
+    )
+    keep = np.ones(len(flat), dtype=bool)
+    keep[q[within]] = False
+    return flat[keep], ci[keep], ti[keep]
 
 
 def _ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
