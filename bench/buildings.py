@@ -123,6 +123,29 @@ def block() -> trimesh.Trimesh:
     return m
 
 
+def box24() -> trimesh.Trimesh:
+    m = _box((-12, -6, 0), (12, 6, 10))
+    m.update_faces(~(m.face_normals[:, 2] < -0.99))  # no floor
+    return m
+
+
+def warehouse() -> trimesh.Trimesh:
+    return _solid([_box((0, 0, 0), (30, 14, 7)), _gable("x", -0.5, 30.5, -0.5, 14.5, 7, 9)])
+
+
+def stepped() -> trimesh.Trimesh:
+    return _solid([_box((0, 0, 0), (20, 20, 6)), _box((3, 8, 6), (13, 18, 14))])
+
+
+# Buildings outside the suite, on which registration failures were found and fixed (issue 12,
+# README "Joined image network"); built on demand, not part of the suite's tables.
+OUTSIDE: dict[str, Callable[[], trimesh.Trimesh]] = {
+    "box24": box24,
+    "warehouse": warehouse,
+    "stepped": stepped,
+}
+
+
 BUILT: dict[str, Callable[[], trimesh.Trimesh]] = {
     "eaves": eaves,
     "courtyard": courtyard,
