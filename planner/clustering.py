@@ -12,6 +12,7 @@ import functools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from pnd_fly.errors import PlanningError
@@ -435,11 +436,7 @@ def reduce_chunks(
         np.add(col, row, out=cell, casting="unsafe")
         np.multiply(p.tri, slot_type(n_bins + 1), out=slot, casting="unsafe")
         slot += b
-        if 8 * len(slot) >= len(slot_count):  # dense chunk: one pass, no sort
-            slot_count += np.bincount(slot, minlength=len(slot_count))
-        else:
-            uniq, cnt = np.unique(slot, return_counts=True)
-            slot_count[uniq] += cnt
+        _count_slots(slot, slot_count)
         n_pairs += len(p)
         n_rays += p.n_tested
         n_cast += p.n_cast
@@ -454,6 +451,15 @@ def reduce_chunks(
     return ReducedPairs(
         segments.close(), slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_slots(slot: np.ndarray, slot_count: np.ndarray) -> None:
+    """slot_count[s] += 1 for every s of `slot` (p,), in place: one compiled pass over the
+    chunk, whatever the number of slots (a bincount costs a pass over all the scene's slots per
+    chunk, np.unique a sort: 2.5 s of grid16's 207k triangles x 20 bins, bench_planner.md)."""
+    for i in range(len(slot)):
+        slot_count[slot[i]] += 1
 
 
 def _grid_index(px: np.ndarray, cells: int, size: float) -> np.ndarray:
