@@ -217,6 +217,42 @@ def _sphere_meets_cone(
     return (dist2 <= (reach_m + rho) ** 2) & ((dist2 <= rho * rho) | cone)
 
 
+@numba.njit(cache=True, nogil=True)
+def outside_near_cones(
+    flat: np.ndarray,
+    ci: np.ndarray,
+    ti: np.ndarray,
+    C: np.ndarray,
+    start: np.ndarray,
+    near_m: np.ndarray,
+    near_cos2: np.ndarray,
+    along: np.ndarray,
+    dist2: np.ndarray,
+    lift_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs (p,) `flat`, `ci`, `ti` (new arrays) whose segment is not within its triangle's
+    near cone. The segment of pair i (camera ci[i] of centres C (c, 3), triangle ti[i] with
+    lifted centre start[ti[i]] (n, 3), m; along-normal and squared distances along[flat[i]],
+    dist2[flat[i]] (float32, flattened)) is not within it when near_m[t] (n,)
+    m is 0 (none), or the segment is at least near_m[t] - `lift_m` long, or
+    along^2 < near_cos2[t] (n,) float32 * dist2. Compiled: one pass, no temporaries (numpy's
+    gathers of the pairs of triangles with a near cone cost 32 ns per pair on grid16)."""
+    out_flat, out_ci, out_ti = np.empty_like(flat), np.empty_like(ci), np.empty_like(ti)
+    k = 0
+    for i in range(len(flat)):
+        t, c = ti[i], ci[i]
+        reach = near_m[t]
+        if reach > 0:
+            dx, dy, dz = C[c, 0] - start[t, 0], C[c, 1] - start[t, 1], C[c, 2] - start[t, 2]
+            if np.sqrt(dx * dx + dy * dy + dz * dz) + lift_m < reach:
+                a, r2 = along[flat[i]], dist2[flat[i]]
+                if a * a >= near_cos2[t] * r2:
+                    continue  # within the near cone: clear
+        out_flat[k], out_ci[k], out_ti[k] = flat[i], c, t
+        k += 1
+    return out_flat[:k], out_ci[:k], out_ti[:k]
+
+
 @dataclass(frozen=True)
 class FreeCones:
     """The free viewing cones of n triangles (`free_angles`): the segment from the lifted

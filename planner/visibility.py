@@ -20,7 +20,7 @@ from threadpoolctl import threadpool_limits
 
 from pnd_fly.errors import PlanningError
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.cones import FreeCones
+from pnd_fly.planner.cones import FreeCones, outside_near_cones
 from pnd_fly.planner.raycast import RayCaster
 
 RAY_EPS_M = 0.01  # ray origins are lifted this far off the surface along the normal
@@ -431,21 +431,19 @@ def _beyond_near_cones(
     `along`, `dist2`; cameras `ci` of C (c, 3), triangles `ti`) whose segment is not within its
     triangle's near cone (`cones.FreeCones`): within it, every point of the segment is within
     its length + RAY_EPS_M of the centre (the ball holds both ends), nearer than the faces
-    that could narrow the cone. Only the pairs of triangles with a near cone are tested."""
-    near_m = np.take(scene.near_m, ti)  # type: ignore[arg-type]
-    q = np.flatnonzero(near_m > 0)
-    if len(q) == 0:
-        return flat, ci, ti
-    d = np.take(C, ci[q], axis=0)
-    d -= np.take(scene.ray_start, ti[q], axis=0)
-    length = np.sqrt(np.einsum("ij,ij->i", d, d))
-    a, r2 = np.take(along, flat[q]), np.take(dist2, flat[q])
-    within = (length + RAY_EPS_M < near_m[q]) & (
-        a * a >= np.take(scene.near_cos2, ti[q]) * r2  # type: ignore[arg-type]
+    that could narrow the cone (`cones.outside_near_cones`)."""
+    return outside_near_cones(  # type: ignore[no-any-return]
+        flat,
+        ci,
+        ti,
+        np.ascontiguousarray(C, dtype=float),
+        scene.ray_start,
+        scene.near_m,
+        scene.near_cos2,
+        along.reshape(-1),
+        dist2.reshape(-1),
+        RAY_EPS_M,
     )
-    keep = np.ones(len(flat), dtype=bool)
-    keep[q[within]] = False
-    return flat[keep], ci[keep], ti[keep]
 
 
 def _ranges(ptr: np.ndarray, ids: np.ndarray) -> np.ndarray:
