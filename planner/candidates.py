@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
@@ -62,17 +63,29 @@ def smoothed_normals(sub: trimesh.Trimesh, radius_m: float) -> np.ndarray:
     centres = sub.triangles_center
     tree = cKDTree(centres)
     pairs = tree.query_pairs(radius_m, output_type="ndarray")
-    w = sub.area_faces
-    acc = normals * w[:, None]
-    weighted = acc.T.copy()  # (3, n): contiguous columns gather ~2x faster
-    first, second = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
-    for a, b in ((first, second), (second, first)):
-        for k in range(3):
-            acc[:, k] += np.bincount(a, weighted[k][b], len(centres))
+    weighted = normals * sub.area_faces[:, None]
+    acc = _neighbour_sums(pairs, weighted)
     out = acc / np.linalg.norm(acc, axis=1, keepdims=True)
     bad = ~np.all(np.isfinite(out), axis=1) | (np.einsum("ij,ij->i", out, normals) < 0.1)
     out[bad] = normals[bad]
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _neighbour_sums(pairs: np.ndarray, weighted: np.ndarray) -> np.ndarray:
+    """(n, 3) `weighted` (n, 3) plus, for each row i, the rows j of the `pairs` (p, 2) (i, j)
+    then those of the pairs (j, i), each sum accumulated in pair order: the bits of
+    `weighted[i] + bincount(pairs[:, 0], weighted[pairs[:, 1]]) + bincount(pairs[:, 1], ...)`
+    column by column, in one compiled pass without the (p,) gathers (cache misses of the
+    scene's rows: 28x grid1 at 16x its triangles)."""
+    n = len(weighted)
+    by_first, by_second = np.zeros((n, 3)), np.zeros((n, 3))
+    for p in range(len(pairs)):
+        i, j = pairs[p, 0], pairs[p, 1]
+        for k in range(3):
+            by_first[i, k] += weighted[j, k]
+            by_second[j, k] += weighted[i, k]
+    return (weighted + by_first) + by_second
 
 
 def tilted_up(normals: np.ndarray, angle_rad: float) -> np.ndarray:
