@@ -258,6 +258,11 @@ def _overlap_with_new(
     return cams, np.minimum(in_other / cells_seen[cams], in_new / cells_seen[c])
 
 
+MC_CHUNK_TRIS = 1 << 14
+"""Triangles per pass of `monte_carlo_threshold`: its (k, 3, 3) information matrices stay in
+the cache (1.2 MB; grid16's 207k triangles at once: 2.0-2.5 -> 1.75 s, the same values)."""
+
+
 def monte_carlo_threshold(
     h: Histograms,
     R: np.ndarray,
@@ -275,19 +280,25 @@ def monte_carlo_threshold(
     nonempty = np.bincount(tri_of_key, minlength=h.n_tris)
     extra = np.flatnonzero((nonempty[tri_of_key] == 1) & (count >= 2))
     total = np.zeros(h.n_tris)
+    # the draws of a trial cover every triangle; Phi is computed MC_CHUNK_TRIS triangles at a
+    # time (keys and extras are in triangle order), the same values
+    tri_lo = np.arange(0, h.n_tris, MC_CHUNK_TRIS)
+    key_at, extra_at = (
+        np.append(np.searchsorted(t, tri_lo), len(t)) for t in (tri_of_key, tri_of_key[extra])
+    )
+    second = np.zeros(0, dtype=np.int64)
     for _ in range(trials):
         first = rng.integers(0, count)
-        pick = [start + first]
-        groups = [tri_of_key]
         if len(extra):
             c = count[extra]
             second = (first[extra] + 1 + rng.integers(0, c - 1)) % c
-            pick.append(start[extra] + second)
-            groups.append(tri_of_key[extra])
-        idx, tri = np.concatenate(pick), np.concatenate(groups)
-        a0, a1 = _jacobian_rows(h, idx, tri, R, camera)
-        info = information_sum(a0, a1, tri, h.n_tris, sigma_px)
-        total += e_optimality(info)
+        for k, lo in enumerate(tri_lo.tolist()):
+            keys, ex = slice(key_at[k], key_at[k + 1]), slice(extra_at[k], extra_at[k + 1])
+            idx = np.concatenate([start[keys] + first[keys], start[extra[ex]] + second[ex]])
+            tri = np.concatenate([tri_of_key[keys], tri_of_key[extra[ex]]])
+            a0, a1 = _jacobian_rows(h, idx, tri, R, camera)
+            n = min(MC_CHUNK_TRIS, h.n_tris - lo)
+            total[lo : lo + n] += e_optimality(information_sum(a0, a1, tri - lo, n, sigma_px))
     return total / trials
 
 
