@@ -435,7 +435,7 @@ def _beyond_near_cones(
     triangle's near cone (`cones.FreeCones`): within it, every point of the segment is within
     its length + RAY_EPS_M of the centre (the ball holds both ends), nearer than the faces
     that could narrow the cone (`cones.outside_near_cones`)."""
-    return outside_near_cones(  # type: ignore[no-any-return]
+    return outside_near_cones(
         flat,
         ci,
         ti,
