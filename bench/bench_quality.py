@@ -43,6 +43,7 @@ ORBIT_REFERENCE = 89
 VARIANTS: dict[str, dict[str, Any]] = {
     # plan variants measured next to the default plan (`--variants`): PlanParams fields
     "paper": {"min_views": 0},  # the paper's selection conditions alone
+    "no-skeleton": {"skeleton_overlap": None},  # no seeded selection (the default before)
     "target-0.99": {"target": 0.99},
     "target-0.995": {"target": 0.995},
     "target-1": {"target": 1.0},

@@ -80,9 +80,10 @@ class PlanParams:
     count_all: bool = False  # every triangle some candidate sees counts toward the target
     min_gain: float = 0.0  # stop when the last 5 views added less than this share
     views: int | None = None  # orbit: the image count; hoppe2012: at most this many images
-    # seeded selection (departure, README): the orbit at this front overlap is selected first,
-    # the paper's greedy selection adds what it leaves unreconstructed; None: the paper's rule
-    skeleton_overlap: float | None = None
+    # seeded selection (departure, README): each building's orbit at this front overlap is
+    # selected first, the paper's greedy selection adds what it leaves unreconstructed (SfM:
+    # points triangulated from wider angles, house 98.6 -> 99.4 % < 5 cm); None: the paper's rule
+    skeleton_overlap: float | None = 0.1
     # near ground (departure, README): a selected view whose image's top edge would meet the
     # ground farther than this (m, horizontal) is pitched down until it meets it there (the far
     # ground, seen from few directions, is the least accurate part of the model); only on a
@@ -395,7 +396,7 @@ def _plan_hoppe(
     vis_args = (caster, sub.triangles_center, sub.face_normals, camera, max_angle, max_gsd, free)
     fit = _check_pairs(vis_args, c, params, d, limit, timer)
     c, est_pairs = fit.candidates, fit.pairs_estimated
-    c, n_fixed = _with_skeleton(c, mesh, sub, camera, params, timer)
+    c, n_fixed = _with_skeleton(c, mesh, sub, camera, params, timer, buildings)
     with timer.stage("visibility"):
         reduced = _stream_visibility(vis_args, c, params, limit, progress)
     with timer.stage("clustering"):
@@ -441,18 +442,25 @@ def _with_skeleton(
     camera: Camera,
     params: PlanParams,
     timer: StageTimer,
+    buildings: list[np.ndarray],
 ) -> tuple[cand.Candidates, int]:
     """The candidates followed by the seeded selection's skeleton (the orbit at
-    `params.skeleton_overlap`; after any thinning to fit, so it is never thinned), and its size."""
+    `params.skeleton_overlap` of each building, `buildings` (face indices of `mesh`), clear of
+    the others' margin; after any thinning to fit, so it is never thinned), and its size."""
     if params.skeleton_overlap is None:
         return c, 0
+    orbit = (params.gsd_m, params.margin_m, params.min_height_m, params.skeleton_overlap)
     with timer.stage("candidates"):
-        skeleton = plan_orbit_layout(
-            mesh, camera, params.gsd_m, params.margin_m, params.min_height_m,
-            params.skeleton_overlap,
-        )  # fmt: skip
-    k = len(skeleton.positions_local_m)
-    return cand.with_fixed(c, skeleton.positions_local_m, skeleton.R_world_from_cam, sub), k
+        if len(buildings) == 1:
+            rings = [matchgraph.orbit_pool(mesh, camera, orbit)]
+        else:
+            rings = [
+                matchgraph.orbit_pool(jobs.submesh(mesh, faces), camera, orbit, mesh)
+                for faces in buildings
+            ]
+    pos = np.concatenate([p for p, _ in rings])
+    R = np.concatenate([r for _, r in rings])
+    return cand.with_fixed(c, pos, R, sub), len(pos)
 
 
 def _select(

@@ -69,7 +69,8 @@ class Selection:
     reconstructed: np.ndarray  # (n_tris,) 0 no, 1/2/3 by condition 1/2/3
     reconstructable: np.ndarray  # (n_tris,) bool: counted toward the target
     phi: np.ndarray  # (n_tris,) Monte Carlo threshold (m^2), inf where undefined
-    # (r,) best overlap of each selected camera with an earlier one (nan: first of a block)
+    # (r,) best overlap of each selected camera with an earlier one (nan: first of a block,
+    # or a view of the skeleton)
     overlap_with_earlier: np.ndarray
     block: np.ndarray  # (r,) image block of each selected camera (0, 1, ...)
     stop_reason: str
@@ -381,9 +382,9 @@ def select_views(
         eligible = ~chosen & (support > 0) & (best_match > overlap_threshold)
         if not eligible.any():  # no matchable neighbour: the paper's overlap rule alone
             eligible = ~chosen & (support > 0) & (best_overlap > overlap_threshold)
-        if forced:  # the skeleton first, one block
+        if forced:  # the skeleton first, one block (an orbit: not held to the overlap rule)
             c = forced.pop()
-            overlaps.append(float(best_overlap[c]) if selected else float("nan"))
+            overlaps.append(float("nan"))
             blocks.append(0)
         elif selected and eligible.any() and not (new_blocks and buildings.reached_one):
             c = int(np.argmax(np.where(eligible, support, -1)))

@@ -148,7 +148,7 @@ def test_a_view_registers_through_triangulated_points_not_through_a_lone_match()
 
 def test_plan_of_a_flat_roofed_box_joins_its_walls_and_roof_with_orbit_views():
     box = box_building((16, 16, 15))
-    params = PlanParams()
+    params = PlanParams(skeleton_overlap=None)  # the paper's selection (the skeleton joins it)
     vps, summary = plan_viewpoints(box, CAM, params)
     assert summary["match_graph_parts"] > 1  # fronto views of each wall and the roof apart
     assert summary["match_graph_parts_joined"] == 1 and summary["joining_views"] >= 1

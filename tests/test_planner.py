@@ -259,7 +259,8 @@ def test_two_buildings_get_two_image_blocks():
     m, _ = meshmod.validate_mesh(trimesh.util.concatenate([a, b]))
     from pnd_fly.planner.pipeline import plan_viewpoints
 
-    params = PlanParams(gsd_m=0.012)
+    # the paper's selection (no skeleton, whose orbits would open the blocks themselves)
+    params = PlanParams(gsd_m=0.012, skeleton_overlap=None)
     vps, summary = plan_viewpoints(m, load_camera("lx3"), params)
     assert summary["image_blocks"] == 2
     assert summary["reconstructed_pct"] >= 95.0
@@ -321,3 +322,34 @@ def test_seeded_selection_starts_with_the_orbit_and_fills_the_rest():
     assert np.allclose(R_world_from_cam_from_yaw_pitch(yaw, pitch), R, atol=1e-6)
     with pytest.raises(Exception, match="skeleton overlap"):
         PlanParams(skeleton_overlap=1.0).validate()
+
+
+def test_default_plan_is_seeded_with_each_buildings_own_orbit():
+    """By default each building of a job gets its own orbit first (not one ring round the
+    group): two houses 45 m apart (a 39 m gap: closer than twice the viewing distance, 29 m,
+    so one job, farther than it, so two buildings) get the two houses' orbits, none inside the
+    other's margin; `skeleton_overlap=None` (`--no-skeleton`) is the paper's selection."""
+    from pnd_fly.planner.orbit import plan_orbit_layout
+    from pnd_fly.planner.pipeline import plan_viewpoints
+
+    a = small_building()
+    b = small_building()
+    b.apply_translation((45.0, 0, 0))
+    m, _ = meshmod.validate_mesh(trimesh.util.concatenate([a, b]))
+    cam = load_camera("lx3")
+    params = PlanParams(gsd_m=0.012, join_parts=False)
+    assert params.skeleton_overlap == 0.1
+    vps, summary = plan_viewpoints(m, cam, params)
+    assert summary.get("independent_jobs") in (None, 1)
+    one = plan_orbit_layout(a, cam, 0.012, 3.0, 2.0, 0.1).positions_local_m
+    both = np.concatenate([one, one + (45.0, 0, 0)])
+    k = summary["skeleton_views"]
+    assert k == len(both)
+    ring = np.array([v.position_local_m for v in vps[:k]])
+    assert [v.triangle for v in vps[:k]] == [-1] * k
+    gap = np.linalg.norm(ring[:, None, :] - both[None, :, :], axis=2)
+    assert gap.min(axis=1).max() < 1e-6 and gap.min(axis=0).max() < 1e-6
+    assert trimesh.proximity.closest_point(m, ring)[1].min() >= 3.0 - 1e-6
+    assert summary["reconstructed_pct"] >= 95.0
+    _, paper = plan_viewpoints(m, cam, replace(params, skeleton_overlap=None))
+    assert paper["skeleton_views"] == 0

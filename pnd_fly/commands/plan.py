@@ -174,10 +174,15 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--skeleton",
         type=float,
-        default=None,
+        default=d.skeleton_overlap,
         metavar="OVERLAP",
-        help="seeded selection: the orbit at this front overlap (e.g. 0.1) first, then the "
-        "paper's greedy choice for what it leaves (default off)",
+        help="seeded selection: each building's orbit at this front overlap first, then the "
+        "paper's greedy choice for what it leaves (default %(default)s)",
+    )
+    parser.add_argument(
+        "--no-skeleton",
+        action="store_true",
+        help="no seeded selection: the paper's greedy choice alone (default: seeded)",
     )
     parser.add_argument(
         "--far-ground",
@@ -221,7 +226,7 @@ def params_from_args(args: argparse.Namespace) -> PlanParams:
         count_all=args.count_all,
         min_gain=args.min_gain,
         min_views=args.min_views,
-        skeleton_overlap=args.skeleton,
+        skeleton_overlap=None if args.no_skeleton else args.skeleton,
         far_ground_m=None if args.far_ground == 0 else args.far_ground,
         join_parts=not args.no_join,
     )
