@@ -342,7 +342,7 @@ def test_default_plan_is_seeded_with_each_buildings_own_orbit():
     vps, summary = plan_viewpoints(m, cam, params)
     assert summary.get("independent_jobs") in (None, 1)
     one = plan_orbit_layout(a, cam, 0.012, 3.0, 2.0, 0.1).positions_local_m
-    both = np.concatenate([one, one + (45.0, 0, 0)])
+    both = np.concatenate([one, one + np.array([45.0, 0.0, 0.0])])
     k = summary["skeleton_views"]
     assert k == len(both)
     ring = np.array([v.position_local_m for v in vps[:k]])
