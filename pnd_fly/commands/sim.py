@@ -38,7 +38,7 @@ def _params(entries: list[str]) -> dict[str, float]:
 # Launch point of the example house as `pnd-fly plan examples/house.ply` places it (the
 # shipped missions/house/mission.json; tests/test_readme_flow.py keeps the two together), so
 # that the README's flow passes the executor's home check with the defaults.
-EXAMPLE_HOME = (47.0708577, 15.4395832, 353.0)  # lat_deg, lon_deg, alt_amsl_m
+EXAMPLE_HOME = (47.0706964, 15.4392386, 353.0)  # lat_deg, lon_deg, alt_amsl_m
 PX4_API_PORT = 14540  # PX4 instance i sends its API link to 14540 + i
 
 
