@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from pnd_fly.errors import PlanningError
+from pnd_fly.planner import memory
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.visibility import Pairs
 
@@ -216,7 +217,7 @@ class Histograms:
     ) -> Histograms:
         """Scatter the reduced segments into slot order by a counting sort, stable (camera
         order within a slot), freeing each segment once written, and index the pairs by camera;
-        count the distinct cells of each camera on the way (camera by camera, in a small table)."""
+        count the distinct cells of each camera on the way (`_scatter_segment`)."""
         n_tris, n_cams, n_bins, n_pairs = (
             len(centres),
             len(positions),
@@ -227,33 +228,19 @@ class Histograms:
         np.cumsum(reduced.slot_count, out=slot_ptr[1:])
         fill = slot_ptr[:-1].copy()
         bits = cell_bits(reduced.grid)
+        # written at random (the scatter): numpy's huge pages, faulted in as written (populated
+        # first, or in small pages, grid16's clustering took 1-3 s more, bench_planner.md)
         key = np.empty(n_pairs, dtype=key_dtype(n_cams, reduced.grid))
-        cells_seen = np.zeros(n_cams, dtype=np.int64)
         cam_order = np.empty(n_pairs, dtype=np.int32 if n_pairs < 2**31 else np.int64)
+        cells_seen = np.zeros(n_cams, dtype=np.int64)
         done = 0
         parts = reduced.parts
         parts.reverse()  # pop from the end: each segment is freed once written
         while parts:
             first_cam, per_cam, slot, c = parts.pop()
-            ends = np.cumsum(per_cam)
-            for a in range(0, len(per_cam), 128):  # 128 cameras at a time: small temporaries
-                cams = per_cam[a : a + 128]
-                lo, hi = int(ends[a] - cams[0]), int(ends[a + len(cams) - 1])
-                dest = _counting_sort_dest(slot[lo:hi].astype(np.intp), cams, fill)
-                first = first_cam + a
-                # keys of the cameras counted from `first`: a (128 x cells) table of the cells
-                # (intp: a fancy index of another integer type costs ~3x)
-                local = np.repeat(np.arange(len(cams), dtype=np.intp) << bits, cams)
-                local |= c[lo:hi]
-                seen = np.zeros(len(cams) << bits, dtype=bool)
-                seen[local] = True
-                cells_seen[first : first + len(cams)] = np.count_nonzero(
-                    seen.reshape(len(cams), -1), axis=1
-                )
-                local += first << bits
-                key[dest] = local.astype(key.dtype)  # one type: a faster scatter
-                cam_order[done : done + len(dest)] = dest
-                done += len(dest)
+            done = _scatter_segment(
+                first_cam, per_cam, slot, c, fill, key, cam_order, done, bits, cells_seen
+            )
             del slot, c
         if not np.array_equal(fill, slot_ptr[1:]):  # a camera listed a triangle twice
             raise ValueError("duplicate camera-triangle pairs in the visibility chunks")
@@ -272,7 +259,7 @@ class Histograms:
             positions=np.asarray(positions, dtype=float),
             cam_ptr=cam_ptr,
             cam_order=cam_order,
-            tri_ptr=slot_ptr[:: n_bins + 1],
+            tri_ptr=np.ascontiguousarray(slot_ptr[:: n_bins + 1]),
             slot_ptr=slot_ptr,
             bins_mask=bins_mask,
             cam_hist_count=reduced.cam_hist_count,
@@ -281,8 +268,16 @@ class Histograms:
 
     def slot_of(self, pair_idx: np.ndarray) -> np.ndarray:
         """(k,) int64 (triangle, bin) slot tri * (n_bins + 1) + bin of the pairs at positions
-        `pair_idx` (k,): the run of `slot_ptr` holding each (a binary search, no stored array)."""
-        return np.searchsorted(self.slot_ptr, pair_idx, side="right") - 1
+        `pair_idx` (k,): the run of `slot_ptr` holding each (no stored array): the triangle's
+        by a binary search of `tri_ptr` (grid16: 1.7 MB, 20x fewer runs than `slot_ptr`), then
+        the bin by its n_bins slot ends (np.searchsorted(slot_ptr, pair_idx, "right") - 1)."""
+        idx = np.asarray(pair_idx)
+        slot = (np.searchsorted(self.tri_ptr, idx, side="right") - 1) * (self.n_bins + 1)
+        ends = slot + 1
+        for _ in range(self.n_bins):
+            slot += self.slot_ptr[ends] <= idx
+            ends += 1
+        return slot
 
     def tri_bin_of(self, pair_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(k,) int64 triangle and (k,) int64 bin (n_bins beyond the maximum angle) of pairs."""
@@ -302,19 +297,52 @@ class Histograms:
         return self.cam_order[self.cam_ptr[c] : self.cam_ptr[c + 1]]
 
 
-def _counting_sort_dest(slot: np.ndarray, per_cam: np.ndarray, fill: np.ndarray) -> np.ndarray:
-    """Destinations of one chunk's pairs (`slot` (p,), camera-major, `per_cam` pairs per
-    camera) in the slot-sorted order, stable (camera order within a slot); advances the next
-    free position `fill` of every slot. A camera sees a triangle at most once, so its slots are
-    distinct and one gather and one scatter per camera are a counting sort without any argsort
-    (the gather written straight into `dest`; `fill[s] += 1` would gather twice)."""
-    dest = np.empty(len(slot), dtype=np.int64)
-    end = np.cumsum(per_cam)
-    for a, e in zip((end - per_cam).tolist(), end.tolist(), strict=True):
-        s = slot[a:e]
-        np.take(fill, s, out=dest[a:e])
-        fill[s] = dest[a:e] + 1
-    return dest
+@numba.njit(cache=True, nogil=True)
+def _scatter_segment(
+    first_cam: int,
+    per_cam: np.ndarray,
+    slot: np.ndarray,
+    cell: np.ndarray,
+    fill: np.ndarray,
+    key: np.ndarray,
+    cam_order: np.ndarray,
+    done: int,
+    bits: int,
+    cells_seen: np.ndarray,
+) -> int:
+    """`Histograms.from_reduced`'s pass over one reduced segment (cameras first_cam + j with
+    per_cam[j] pairs each, their `slot` and `cell`, camera-major): each pair's destination in
+    slot order is the next free position `fill` of its slot (a counting sort, stable: camera
+    order within a slot), where its key camera << bits | cell goes; the destinations follow
+    cam_order[done:] in camera order, and each camera's distinct cells go to `cells_seen`.
+    Returns the new `done`. A camera's reads of `fill` all precede its writes, so a triangle
+    listed twice by one camera leaves `fill` short of the slot ends (the caller's check), as
+    numpy's gather then scatter did. Compiled: one pass, no temporaries per camera (numpy's
+    gathers per camera cost grid16 1.2 s of Python calls)."""
+    seen = np.zeros(1 << bits, dtype=np.bool_)
+    dest = np.empty(max(np.int64(per_cam.max()) if len(per_cam) else 0, 1), dtype=np.int64)
+    q0 = 0
+    for j in range(len(per_cam)):
+        n = per_cam[j]
+        cam_key = np.int64(first_cam + j) << bits
+        for i in range(n):
+            dest[i] = fill[slot[q0 + i]]
+        distinct = 0
+        for i in range(n):
+            q, d = q0 + i, dest[i]
+            fill[slot[q]] = d + 1
+            cl = np.int64(cell[q])
+            key[d] = cam_key | cl
+            cam_order[done + i] = d
+            if not seen[cl]:
+                seen[cl] = True
+                distinct += 1
+        for i in range(n):
+            seen[np.int64(cell[q0 + i])] = False
+        cells_seen[first_cam + j] = distinct
+        q0 += n
+        done += n
+    return done
 
 
 def cell_dtype(grid: tuple[int, int]) -> type[np.unsignedinteger] | type[np.signedinteger]:
@@ -339,6 +367,12 @@ when `Histograms.from_reduced` frees them (glibc keeps small freed blocks in its
 freeing chunks one by one did not lower the peak: Big Ben, 194M pairs, 1.7 GB)."""
 
 
+POPULATE_PAIRS = 1 << 22
+"""The open segment's pages are faulted in this many pairs at a time, ahead of the chunks
+written (`memory.populate`: one call, not a page fault per 4 KiB; its unwritten tail holds
+at most this many)."""
+
+
 class _Segments:
     """The parts of `ReducedPairs`: (first camera, pairs per camera, slot, cell) per segment,
     each chunk's slots and cells written into the open segment's buffers (no copy later)."""
@@ -348,6 +382,7 @@ class _Segments:
         self.parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.buffers: tuple[np.ndarray, np.ndarray] | None = None
         self.n = 0
+        self.ready = 0  # the open segment's pairs whose pages are faulted in
         self.cams: list[tuple[int, np.ndarray]] = []  # the open segment's chunks
 
     def reserve(self, start: int, cams: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -358,6 +393,12 @@ class _Segments:
             self.close()
             size = max(SEGMENT_PAIRS, k)
             self.buffers = (np.empty(size, self.types[0]), np.empty(size, self.types[1]))
+            self.ready = 0
+        if self.n + k > self.ready:
+            ready = max(self.n + k, self.ready + POPULATE_PAIRS)
+            for b in self.buffers:
+                memory.populate(b, self.ready, ready, min_bytes=0)
+            self.ready = ready
         views = self.buffers[0][self.n : self.n + k], self.buffers[1][self.n : self.n + k]
         self.n += k
         self.cams.append((start, cams))
@@ -372,7 +413,7 @@ class _Segments:
                 per_cam[start - first : start - first + len(cams)] = cams
             slot, cell = self.buffers
             self.parts.append((first, per_cam, slot[: self.n], cell[: self.n]))
-        self.buffers, self.n, self.cams = None, 0, []
+        self.buffers, self.n, self.ready, self.cams = None, 0, 0, []
         return self.parts
 
 

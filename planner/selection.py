@@ -53,8 +53,9 @@ from typing import Any
 import numba
 import numpy as np
 
+from pnd_fly.planner import memory
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.clustering import Histograms, ranges
+from pnd_fly.planner.clustering import Histograms
 from pnd_fly.planner.uncertainty import e_optimality, information_sum, projection_jacobian_rows
 
 log = logging.getLogger(__name__)
@@ -103,7 +104,8 @@ class _OpenPairs:
         self.end = h.tri_ptr[1:].copy()
         self.n_cams = h.n_cams
         self.shift = h.cell_bits
-        self.key = h.key.copy()
+        self.key = memory.empty(len(h.key), h.key.dtype)  # pages faulted in at once
+        np.copyto(self.key, h.key)
         # (n_cams, 2 * words) uint64 bit scratch of `_shared_cells`, all 0 between reads
         self.seen = np.zeros((h.n_cams, 2 * max(1, (1 << h.cell_bits) // 64)), dtype=np.uint64)
 
@@ -192,13 +194,33 @@ class _Support:
 
     def clear(self, slots: np.ndarray) -> None:
         """Remove the cameras of the distinct slots `slots` from their histograms."""
-        slots = slots[~self.cleared[slots]]
-        self.cleared[slots] = True
-        cams = self.h.cams(ranges(self.h.slot_ptr, slots))
-        if len(cams) < 4096:
-            np.subtract.at(self.support, cams, 1)
-        else:
-            self.support -= np.bincount(cams, minlength=self.h.n_cams)
+        h = self.h
+        _clear_slots(
+            np.asarray(slots, dtype=np.int64), self.cleared, h.slot_ptr, h.key, h.cell_bits,
+            self.support,
+        )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _clear_slots(
+    slots: np.ndarray,
+    cleared: np.ndarray,
+    slot_ptr: np.ndarray,
+    key: np.ndarray,
+    shift: int,
+    support: np.ndarray,
+) -> None:
+    """`_Support.clear`'s pass: for each slot of `slots` (distinct) not yet `cleared`, mark it
+    and take one from the support of the camera (key >> shift) of each of its pairs
+    key[slot_ptr[s]:slot_ptr[s + 1]]. Compiled: no gathered arrays, no pass over all cameras
+    (a bincount per update cost grid16's selection 0.6 s)."""
+    for i in range(len(slots)):
+        s = slots[i]
+        if cleared[s]:
+            continue
+        cleared[s] = True
+        for q in range(slot_ptr[s], slot_ptr[s + 1]):
+            support[np.int64(key[q]) >> shift] -= 1
 
 
 class _Buildings:

@@ -1,0 +1,90 @@
+"""Fresh memory for large arrays that are written in full: faulted in at once.
+
+A large numpy array is a fresh anonymous mapping: each page costs a page fault when it is
+first written. On the VMs this runs on (a gVisor sandbox, memory reclaimed a few seconds
+after it is freed) that is a large part of what the planner's per-pair arrays cost
+(bench_planner.md; 800 MB filled after a pause, load 4): 4.5-7.4 s wall with numpy's default
+advice on them (`MADV_HUGEPAGE`), 1.4-1.8 s without it, 0.7-0.9 s without it and populated by
+one `madvise(MADV_POPULATE_WRITE)` (Linux >= 5.14) first (`empty`). Small pages cost TLB
+misses where an array is written or read at random (a scatter of 25M values into a warm 800 MB
+array: 0.125 s in huge pages, 0.275 s in small ones; grid16's clustering, whose counting sort
+scatters 202M pairs, took 1-3 s more with its arrays in small pages), so `empty` is for arrays
+written in full and read in runs. Where the call is not available (older kernels, not Linux)
+the arrays are left as they are: the same values, only slower.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import mmap
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import numpy as np
+
+MADV_POPULATE_WRITE = 23  # Linux >= 5.14: fault the range in, writable, in one call
+POPULATE_MIN_BYTES = 1 << 24  # smaller arrays: no call (glibc reuses their pages anyway)
+
+
+@functools.cache
+def _madvise() -> Callable[[int, int, int], int] | None:
+    """libc's madvise(addr, length, advice), or None where there is none (not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        f = ctypes.CDLL(None, use_errno=True).madvise
+    except (OSError, AttributeError):  # pragma: no cover - no libc symbol
+        return None
+    f.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+    f.restype = ctypes.c_int
+    return f
+
+
+def populate(
+    a: np.ndarray, start: int = 0, stop: int | None = None, min_bytes: int = POPULATE_MIN_BYTES
+) -> np.ndarray:
+    """`a` (contiguous), with the pages of its elements start:stop (default all) faulted in,
+    writable, by one call: the whole pages inside that range (the partial pages at its ends
+    fault in when written). Values unchanged; nothing done for less than `min_bytes` or
+    where the call fails (an older kernel)."""
+    stop = a.size if stop is None else min(stop, a.size)
+    nbytes = (stop - start) * a.itemsize
+    f = _madvise()
+    if f is None or nbytes <= 0 or nbytes < min_bytes or not a.flags.c_contiguous:
+        return a
+    page = mmap.PAGESIZE
+    first = a.ctypes.data + start * a.itemsize
+    lo = -(-first // page) * page
+    hi = (first + nbytes) // page * page
+    if hi > lo:
+        f(lo, hi - lo, MADV_POPULATE_WRITE)  # -1 (EINVAL before Linux 5.14): as it was
+    return a
+
+
+def empty(n: int, dtype: type[np.generic] | np.dtype) -> np.ndarray:
+    """np.empty(n, dtype) in small pages (without numpy's huge-page advice), its pages
+    faulted in at once (`populate`): for an array that is written in full and read in runs."""
+    with _huge_page_advice(False):
+        a = np.empty(n, dtype=dtype)
+    return populate(a)
+
+
+@contextmanager
+def _huge_page_advice(on: bool) -> Iterator[None]:
+    """Within: numpy's huge-page advice on its large arrays `on` (restored on exit;
+    process-wide while inside: numpy has one setting)."""
+    try:
+        from numpy._core import multiarray  # numpy >= 2
+    except ImportError:  # pragma: no cover - numpy 1.26
+        from numpy.core import multiarray  # type: ignore[no-redef]
+    setter = getattr(multiarray, "_set_madvise_hugepage", None)
+    if setter is None:  # pragma: no cover - not in this numpy
+        yield
+        return
+    before = setter(on)
+    try:
+        yield
+    finally:
+        setter(before)
