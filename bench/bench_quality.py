@@ -48,6 +48,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "target-0.995": {"target": 0.995},
     "target-1": {"target": 1.0},
     "views-62": {"views": 62},  # at most 0.7x the 89-image orbit's count
+    "target-1-views-62": {"target": 1.0, "views": 62},  # 0.7x the 89-image orbit, filled
+    "skeleton-0.5-target-1-views-62": {"skeleton_overlap": 0.5, "target": 1.0, "views": 62},
+    "oblique-target-1-views-62": {"oblique_deg": (20.0, 40.0, 60.0), "target": 1.0, "views": 62},
     "seeded": {"skeleton_overlap": 0.1},
     "seeded-target-0.995": {"skeleton_overlap": 0.1, "target": 0.995},
     "seeded-paper": {"skeleton_overlap": 0.1, "min_views": 0},
@@ -220,6 +223,9 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "of a reconstructed point (planner/evaluation/completeness.py); accuracy: points within "
         "5 / 50 cm of the rendered scene (building and ground), and of the points whose nearest "
         "surface is the building (building points); camera error after a similarity alignment. "
+        "The default plan selects each building's orbit (10 % front overlap) first, then the "
+        "paper's greedy choice (seeded selection, README); `no-skeleton` rows are the paper's "
+        "selection alone, the default before. "
         "The default plan pitches views down to see the ground within 25 m on buildings no "
         "taller than they are wide (near ground, README); `-no-far-ground` rows are without it, "
         "as the default was before; the two `manifold4` buildings were measured before it. "

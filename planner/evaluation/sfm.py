@@ -27,7 +27,8 @@ the camera's intrinsics scaled by 1/downscale) and the renders go through COLMAP
 
 The renders show the building on a textured ground plane (`render.with_ground_plane`), as a
 real site has, unless `ground_plane=False`. Resolution is the camera's divided by `downscale`;
-bench/bench_quality.md gives run times and the ranking's stability over resolutions.
+the history of bench/bench_quality_paper.md gives run times and the ranking's stability over
+resolutions.
 
 Renders are exact (no noise, perfect poses), so the check measures the network geometry and
 texture overlap, not image quality. Run time on 2 CPU cores is dominated by SIFT matching.
@@ -244,7 +245,7 @@ def run_sfm_check(
     reconstruction rule, and views aimed at a corner see both walls at ~45 deg).
     first_octave: SIFT's first octave; -1 (COLMAP's default) upsamples the image first. 0 is
     about 4x faster to extract but finds far fewer fine features: on the example house at 1/6
-    resolution, completeness @0.25 m dropped from ~58 % (1/8, -1) to ~31 % (bench_quality.md).
+    resolution, completeness @0.25 m dropped from ~58 % (1/8, -1) to ~31 % (bench history).
     margin_m, min_height_m: the plan's limits, which decide which surface is observable
     (completeness.py); samples: precomputed `surface_samples` of `mesh` (reuse across plans).
     """
