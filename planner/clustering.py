@@ -462,22 +462,18 @@ def reduce_chunks(
     slot_type = np.int32 if len(slot_count) < 2**31 else np.int64
     segments = _Segments(slot_type, cell_dtype((gx, gy)))
     n_pairs = n_rays = n_cast = 0
+    thresholds = np.array(_cos_thresholds(bin_width_rad, max_angle_rad), dtype=np.float32)
+    scale = np.float32(gx / camera.width_px), np.float32(gy / camera.height_px)
     for start, p in chunks:
-        b = bin_of_cos(p.cos_angle, bin_width_rad, max_angle_rad)
-        wide = b == n_bins
-        col = _grid_index(p.u_px, gx, camera.width_px)
-        row = _grid_index(p.v_px, gy, camera.height_px)
         # pairs per camera of the chunk (p.cam is sorted): as bincount, without a pass over p
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
-        cam_hist_count[start : start + len(cams)] += cams - per_run(wide, cams)
         slot, cell = segments.reserve(start, cams, len(p))
-        row *= np.int16(gx)
-        np.add(col, row, out=cell, casting="unsafe")
-        np.multiply(p.tri, slot_type(n_bins + 1), out=slot, casting="unsafe")
-        slot += b
-        _count_slots(slot, slot_count)
+        _reduce_pairs(
+            p.cos_angle, p.u_px, p.v_px, p.tri, p.cam, thresholds, gx, gy, *scale, slot, cell,
+            slot_count, cam_hist_count[start : start + len(cams)],
+        )  # fmt: skip
         n_pairs += len(p)
         n_rays += p.n_tested
         n_cast += p.n_cast
@@ -495,21 +491,44 @@ def reduce_chunks(
 
 
 @numba.njit(cache=True, nogil=True)
-def _count_slots(slot: np.ndarray, slot_count: np.ndarray) -> None:
-    """slot_count[s] += 1 for every s of `slot` (p,), in place: one compiled pass over the
-    chunk, whatever the number of slots (a bincount costs a pass over all the scene's slots per
-    chunk, np.unique a sort: 2.5 s of grid16's 207k triangles x 20 bins, bench_planner.md)."""
-    for i in range(len(slot)):
-        slot_count[slot[i]] += 1
-
-
-def _grid_index(px: np.ndarray, cells: int, size: float) -> np.ndarray:
-    """(p,) int16 overlap-grid column (or row) of the image coordinates `px` (p,) float32 across
-    an image `size` px wide of `cells` cells: int(px * float32(cells / size)) clipped to
-    [0, cells - 1], in place in one array."""
-    index = (px * np.float32(cells / size)).astype(np.int16)
-    np.minimum(index, cells - 1, out=index)
-    return np.maximum(index, 0, out=index)
+def _reduce_pairs(
+    cos: np.ndarray,
+    u_px: np.ndarray,
+    v_px: np.ndarray,
+    tri: np.ndarray,
+    cam: np.ndarray,
+    thresholds: np.ndarray,
+    gx: int,
+    gy: int,
+    sx: np.float32,
+    sy: np.float32,
+    slot: np.ndarray,
+    cell: np.ndarray,
+    slot_count: np.ndarray,
+    hist_count: np.ndarray,
+) -> None:
+    """`reduce_chunks`' pass over one chunk's pairs (p,): the bin (`bin_of_cos`: the float32
+    `thresholds` above the float32 cosine; n_bins beyond the maximum angle), the slot
+    tri * (n_bins + 1) + bin into `slot` (p,), the overlap-grid cell col + gx row into `cell`
+    (p,), col = int(u * sx) clipped to [0, gx - 1] (float32 product, sx = float32(gx / width);
+    row the same of v), counts
+    slot_count[slot] += 1 and, for the pairs in a histogram, hist_count[cam] += 1 (cam: the
+    chunk's cameras). Compiled: one pass (numpy's eight over each chunk, and its scatter of the
+    slot counts, cost grid16's main thread ~3 s, bench_planner.md), the same integers."""
+    n_bins = len(thresholds)
+    for i in range(len(cos)):
+        c = cos[i]
+        b = 0
+        for k in range(n_bins):
+            b += c < thresholds[k]
+        s = tri[i] * (n_bins + 1) + b
+        slot[i] = s
+        slot_count[s] += 1
+        if b < n_bins:
+            hist_count[cam[i]] += 1
+        col = min(max(int(u_px[i] * sx), 0), gx - 1)  # int(): truncation, as astype
+        row = min(max(int(v_px[i] * sy), 0), gy - 1)
+        cell[i] = col + row * gx
 
 
 def per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:
