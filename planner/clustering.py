@@ -16,7 +16,6 @@ import numba
 import numpy as np
 
 from pnd_fly.errors import PlanningError
-from pnd_fly.planner import memory
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.visibility import Pairs
 
@@ -269,7 +268,7 @@ class Histograms:
     def slot_of(self, pair_idx: np.ndarray) -> np.ndarray:
         """(k,) int64 (triangle, bin) slot tri * (n_bins + 1) + bin of the pairs at positions
         `pair_idx` (k,): the run of `slot_ptr` holding each (no stored array): the triangle's
-        by a binary search of `tri_ptr` (grid16: 1.7 MB, 20x fewer runs than `slot_ptr`), then
+        by a binary search of `tri_ptr` (grid16: 1.7 MB, 5x fewer runs than `slot_ptr`), then
         the bin by its n_bins slot ends (np.searchsorted(slot_ptr, pair_idx, "right") - 1)."""
         idx = np.asarray(pair_idx)
         slot = (np.searchsorted(self.tri_ptr, idx, side="right") - 1) * (self.n_bins + 1)
@@ -367,12 +366,6 @@ when `Histograms.from_reduced` frees them (glibc keeps small freed blocks in its
 freeing chunks one by one did not lower the peak: Big Ben, 194M pairs, 1.7 GB)."""
 
 
-POPULATE_PAIRS = 1 << 22
-"""The open segment's pages are faulted in this many pairs at a time, ahead of the chunks
-written (`memory.populate`: one call, not a page fault per 4 KiB; its unwritten tail holds
-at most this many)."""
-
-
 class _Segments:
     """The parts of `ReducedPairs`: (first camera, pairs per camera, slot, cell) per segment,
     each chunk's slots and cells written into the open segment's buffers (no copy later)."""
@@ -382,7 +375,6 @@ class _Segments:
         self.parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.buffers: tuple[np.ndarray, np.ndarray] | None = None
         self.n = 0
-        self.ready = 0  # the open segment's pairs whose pages are faulted in
         self.cams: list[tuple[int, np.ndarray]] = []  # the open segment's chunks
 
     def reserve(self, start: int, cams: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -393,12 +385,6 @@ class _Segments:
             self.close()
             size = max(SEGMENT_PAIRS, k)
             self.buffers = (np.empty(size, self.types[0]), np.empty(size, self.types[1]))
-            self.ready = 0
-        if self.n + k > self.ready:
-            ready = max(self.n + k, self.ready + POPULATE_PAIRS)
-            for b in self.buffers:
-                memory.populate(b, self.ready, ready, min_bytes=0)
-            self.ready = ready
         views = self.buffers[0][self.n : self.n + k], self.buffers[1][self.n : self.n + k]
         self.n += k
         self.cams.append((start, cams))
@@ -413,7 +399,7 @@ class _Segments:
                 per_cam[start - first : start - first + len(cams)] = cams
             slot, cell = self.buffers
             self.parts.append((first, per_cam, slot[: self.n], cell[: self.n]))
-        self.buffers, self.n, self.ready, self.cams = None, 0, 0, []
+        self.buffers, self.n, self.cams = None, 0, []
         return self.parts
 
 

@@ -1,16 +1,18 @@
-"""Fresh memory for large arrays that are written in full: faulted in at once.
+"""Fresh memory for a large array that is written in full: faulted in at once.
 
 A large numpy array is a fresh anonymous mapping: each page costs a page fault when it is
 first written. On the VMs this runs on (a gVisor sandbox, memory reclaimed a few seconds
 after it is freed) that is a large part of what the planner's per-pair arrays cost
 (bench_planner.md; 800 MB filled after a pause, load 4): 4.5-7.4 s wall with numpy's default
 advice on them (`MADV_HUGEPAGE`), 1.4-1.8 s without it, 0.7-0.9 s without it and populated by
-one `madvise(MADV_POPULATE_WRITE)` (Linux >= 5.14) first (`empty`). Small pages cost TLB
-misses where an array is written or read at random (a scatter of 25M values into a warm 800 MB
-array: 0.125 s in huge pages, 0.275 s in small ones; grid16's clustering, whose counting sort
-scatters 202M pairs, took 1-3 s more with its arrays in small pages), so `empty` is for arrays
-written in full and read in runs. Where the call is not available (older kernels, not Linux)
-the arrays are left as they are: the same values, only slower.
+one `madvise(MADV_POPULATE_WRITE)` (Linux >= 5.14) first (`empty`: the selection's copy of the
+pair keys, grid16 0.8 GB). Not everywhere: small pages cost TLB misses where an array is
+written or read at random (a scatter of 25M values into a warm 800 MB array: 0.125 s in huge
+pages, 0.275 s in small ones; grid16's clustering, whose counting sort scatters 202M pairs,
+took 1-3 s more with its arrays in small pages), and the reduced segments populated in 16 MB
+steps while the visibility threads ran made that stage 4-5 s slower on an idle machine. Where
+the call is not available (older kernels, not Linux) the array is left as it is: the same
+values, only slower.
 """
 
 from __future__ import annotations
