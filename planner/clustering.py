@@ -28,20 +28,12 @@ def bin_index(angle_rad: np.ndarray, bin_width_rad: float, max_angle_rad: float)
     return np.clip(b, 0, n_bins - 1, out=b)
 
 
-def bin_of_cos(cos: np.ndarray, bin_width_rad: float, max_angle_rad: float) -> np.ndarray:
-    """(p,) float32 cosines in [-1, 1] -> (p,) int8 bins, exactly `bin_index` of their float32
-    `np.arccos`, and n_bins where that angle is beyond `max_angle_rad` + 1e-6 (the pairs in no
-    histogram), without an arccos per pair: the bin is a non-increasing step function of the
-    cosine, so it is the number of the step thresholds (`_cos_thresholds`) above the cosine."""
-    b = np.zeros(len(cos), dtype=np.int8)
-    for t in _cos_thresholds(bin_width_rad, max_angle_rad):
-        b += cos < t
-    return b
-
-
 @functools.lru_cache(maxsize=None, typed=True)  # typed: float and np.float64 compare apart
 def _cos_thresholds(bin_width_rad: float, max_angle_rad: float) -> tuple[np.float32, ...]:
-    """For k = 1 .. n_bins, the least float32 cosine whose bin (`bin_of_cos`) is below k,
+    """For k = 1 .. n_bins, the least float32 cosine whose bin is below k. The bin of a pair,
+    `bin_index` of its float32 `np.arccos` (n_bins beyond the maximum angle + 1e-6: in no
+    histogram), is a non-increasing step function of the cosine, so `_reduce_pairs` takes it as
+    the number of these thresholds above the cosine, without an arccos per pair. Found
     by bisection over the float32 values of [-1, 1] in order, with this numpy's float32
     `np.arccos`: exact because that is monotone on [-1, 1] (checked on all 2,130,706,434 float32
     values there, bench_planner.md; `tests/test_scale.py` checks the thresholds' neighbours)."""
@@ -493,9 +485,9 @@ def _reduce_pairs(
     slot_count: np.ndarray,
     hist_count: np.ndarray,
 ) -> None:
-    """`reduce_chunks`' pass over one chunk's pairs (p,): the bin (`bin_of_cos`: the float32
-    `thresholds` above the float32 cosine; n_bins beyond the maximum angle), the slot
-    tri * (n_bins + 1) + bin into `slot` (p,), the overlap-grid cell col + gx row into `cell`
+    """`reduce_chunks`' pass over one chunk's pairs (p,): the bin (the number of the float32
+    `thresholds`, `_cos_thresholds`, above the float32 cosine; n_bins beyond the maximum
+    angle), the slot tri * (n_bins + 1) + bin into `slot` (p,), the overlap-grid cell col + gx row into `cell`
     (p,), col = int(u * sx) clipped to [0, gx - 1] (float32 product, sx = float32(gx / width);
     row the same of v), counts
     slot_count[slot] += 1 and, for the pairs in a histogram, hist_count[cam] += 1 (cam: the
@@ -515,18 +507,3 @@ def _reduce_pairs(
         col = min(max(int(u_px[i] * sx), 0), gx - 1)  # int(): truncation, as astype
         row = min(max(int(v_px[i] * sy), 0), gy - 1)
         cell[i] = col + row * gx
-
-
-def per_run(flags: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """(k,) int64 number of True `flags` (p,) (bool) in each of k consecutive runs of `lengths`
-    (k,). Summed from the flags' bytes into the narrowest of uint16 / int32 / int64 that holds
-    the longest run (reduceat casts every flag to it: int64 would write 8 bytes per flag)."""
-    flags = np.asarray(flags, dtype=bool)
-    out = np.zeros(len(lengths), dtype=np.int64)
-    nonempty = np.flatnonzero(lengths > 0)
-    if len(nonempty):
-        starts = (np.cumsum(lengths) - lengths)[nonempty]
-        longest = int(lengths.max())
-        acc = np.uint16 if longest < 2**16 else np.int32 if longest < 2**31 else np.int64
-        out[nonempty] = np.add.reduceat(flags.view(np.uint8), starts, dtype=acc)
-    return out

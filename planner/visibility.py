@@ -46,7 +46,7 @@ class Pairs:
     cam: np.ndarray  # (p,) int camera index
     tri: np.ndarray  # (p,) int triangle index
     # (p,) float32 cosine of the angle between triangle normal and the ray to the camera, in
-    # [-1, 1] (the histograms bin it by cosine thresholds, `clustering.bin_of_cos`: no arccos)
+    # [-1, 1] (the histograms bin it by cosine thresholds, `clustering._reduce_pairs`: no arccos)
     cos_angle: np.ndarray
     u_px: np.ndarray  # (p,) image column of the triangle centre
     v_px: np.ndarray  # (p,) image row

@@ -319,10 +319,27 @@ def test_a_too_fine_mesh_file_is_refused_before_the_repairs(tmp_path, monkeypatc
     assert str(path) in str(err.value) and err.value.exit_code == 2
 
 
+def _kernel_bins(cos: np.ndarray, thresholds: np.ndarray) -> np.ndarray:
+    """The bins `clustering._reduce_pairs` (the histograms' pass) gives the cosines `cos`: the
+    slots of triangle 0, each pair by its own camera; also checks its slot and histogram counts."""
+    n, n_bins = len(cos), len(thresholds)
+    slot, cell = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int16)
+    slot_count, hist_count = np.zeros(n_bins + 1, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    zero = np.zeros(n, dtype=np.float32)
+    clustering._reduce_pairs(
+        cos, zero, zero, np.zeros(n, dtype=np.int32), np.arange(n, dtype=np.int32), thresholds,
+        1, 1, np.float32(1.0), np.float32(1.0), slot, cell, slot_count, hist_count,
+    )  # fmt: skip
+    np.testing.assert_array_equal(slot_count, np.bincount(slot, minlength=n_bins + 1))
+    np.testing.assert_array_equal(hist_count, slot < n_bins)
+    return slot
+
+
 def test_bins_from_cosine_thresholds_are_the_bins_of_the_arccos() -> None:
-    """`bin_of_cos` gives `bin_index` of the float32 arccos (n_bins beyond the maximum angle)
-    on every float32 within 2,000 values of each threshold and on random cosines (the check
-    over all float32 of [-1, 1] is in bench_planner.md)."""
+    """The histograms' bins (`clustering._reduce_pairs`, by the cosine thresholds) are
+    `bin_index` of the float32 arccos (n_bins beyond the maximum angle) on every float32 within
+    2,000 values of each threshold and on random cosines (the check over all float32 of
+    [-1, 1] is in bench_planner.md)."""
     rng = np.random.default_rng(21)
     for bw_deg, max_deg in ((10.0, 40.0), (10.0, 60.0), (7.5, 40.0), (15.0, 45.0)):
         bw, mx = np.radians(bw_deg), np.radians(max_deg)
@@ -340,5 +357,5 @@ def test_bins_from_cosine_thresholds_are_the_bins_of_the_arccos() -> None:
         angle = np.arccos(cos)
         want = clustering.bin_index(angle, bw, mx)
         want[angle > mx + 1e-6] = n_bins
-        np.testing.assert_array_equal(clustering.bin_of_cos(cos, bw, mx), want)
+        np.testing.assert_array_equal(_kernel_bins(cos, thresholds), want)
         assert set(np.unique(want)) == set(range(n_bins + 1))

@@ -1,4 +1,4 @@
-"""The planner's fast kernels give what the plain numpy forms give: run ranges, flags per run,
+"""The planner's fast kernels give what the plain numpy forms give: run ranges,
 closed-form eigenvalues, the counting sort's guard, one BLAS thread."""
 
 from __future__ import annotations
@@ -28,22 +28,6 @@ def test_ranges_equal_the_concatenated_runs() -> None:
         got = clustering.ranges(ptr, ids)
         assert got.dtype == np.int64
         np.testing.assert_array_equal(got, _naive_ranges(ptr, ids))
-
-
-def test_per_run_counts_the_true_flags_of_each_run() -> None:
-    rng = np.random.default_rng(6)
-    lengths = rng.integers(0, 300, 400)  # empty runs, and runs beyond 255 (the flags' bytes)
-    lengths[:3] = (0, 300, 0)
-    flags = rng.random(int(lengths.sum())) < 0.7
-    got = clustering.per_run(flags, lengths)
-    ends = np.cumsum(lengths)
-    expected = [int(flags[e - n : e].sum()) for n, e in zip(lengths, ends, strict=True)]
-    assert got.dtype == np.int64
-    np.testing.assert_array_equal(got, expected)
-    np.testing.assert_array_equal(clustering.per_run(np.ones(300, bool), np.array([300])), [300])
-    long_runs = np.array([2**16 - 1, 2**16, 3])  # the uint16 sums' limit, and past it
-    got = clustering.per_run(np.ones(int(long_runs.sum()), bool), long_runs)
-    np.testing.assert_array_equal(got, long_runs)
 
 
 def _information(rng: np.random.Generator, n: int, views: int) -> np.ndarray:
