@@ -8,7 +8,7 @@ needs). Each network goes through `run_sfm_check` (renders with a textured groun
 COLMAP SIFT + incremental mapping) and the completeness of the observable surface.
 
     nice -n 10 .venv/bin/python bench/bench_quality.py [--buildings house,eaves] [--downscale 6]
-        [--variants seeded,spacing-0.25]   # plan variants (VARIANTS) measured next to the plan
+        [--variants no-skeleton,spacing-0.25]   # plan variants (VARIANTS) measured next to the plan
 
 Results per building go to WORK/<building>.json (a rerun skips finished networks); the tables
 are written to bench/bench_quality.md from every result in WORK.
@@ -42,7 +42,8 @@ ORBIT_REFERENCE = 89
 
 VARIANTS: dict[str, dict[str, Any]] = {
     # plan variants measured next to the default plan (`--variants`): PlanParams fields
-    "paper": {"min_views": 0},  # the paper's selection conditions alone
+    # the paper's selection conditions alone (no seeded selection, no matchable-views rule)
+    "paper": {"min_views": 0, "skeleton_overlap": None},
     "no-skeleton": {"skeleton_overlap": None},  # no seeded selection (the default before)
     "target-0.99": {"target": 0.99},
     "target-0.995": {"target": 0.995},
@@ -51,11 +52,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "target-1-views-62": {"target": 1.0, "views": 62},  # 0.7x the 89-image orbit, filled
     "skeleton-0.5-target-1-views-62": {"skeleton_overlap": 0.5, "target": 1.0, "views": 62},
     "oblique-target-1-views-62": {"oblique_deg": (20.0, 40.0, 60.0), "target": 1.0, "views": 62},
-    "seeded": {"skeleton_overlap": 0.1},
-    "seeded-target-0.995": {"skeleton_overlap": 0.1, "target": 0.995},
     "seeded-paper": {"skeleton_overlap": 0.1, "min_views": 0},
     "seeded-paper-target-0.99": {"skeleton_overlap": 0.1, "min_views": 0, "target": 0.99},
-    "paper-max-angle-60": {"max_angle_deg": 60.0, "min_views": 0},
+    "paper-max-angle-60": {"max_angle_deg": 60.0, "min_views": 0, "skeleton_overlap": None},
     "spacing-0.25": {"candidate_spacing": 0.25},
     "no-join": {"join_parts": False},  # the plan's views alone, before the joined network
     "quality-options": {

@@ -451,7 +451,7 @@ def _with_skeleton(
         return c, 0
     orbit = (params.gsd_m, params.margin_m, params.min_height_m, params.skeleton_overlap)
     with timer.stage("candidates"):
-        if len(buildings) == 1:
+        if len(buildings) == 1:  # its own orbit keeps the margin: no filter by the scene
             rings = [matchgraph.orbit_pool(mesh, camera, orbit)]
         else:
             rings = [
