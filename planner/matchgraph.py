@@ -71,19 +71,23 @@ class Surface:
     basis: np.ndarray  # (m, 3, 2) two unit tangents per triangle
 
     @classmethod
-    def of(cls, mesh: trimesh.Trimesh, ground_z_m: float) -> Surface:
-        """The mesh subdivided to `SURFACE_EDGE_M`, plus a ground square at `ground_z_m`."""
-        v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, SURFACE_EDGE_M)
-        lo = mesh.bounds[0, :2] - GROUND_EXTENT_M
-        hi = mesh.bounds[1, :2] + GROUND_EXTENT_M
-        n = np.maximum(np.ceil((hi - lo) / GROUND_CELL_M).astype(int), 1)
-        gx, gy = np.meshgrid(
-            np.linspace(lo[0], hi[0], n[0] + 1), np.linspace(lo[1], hi[1], n[1] + 1)
-        )
-        gv = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, ground_z_m)])
-        k = (np.arange(n[1])[:, None] * (n[0] + 1) + np.arange(n[0])[None, :]).ravel()
-        quads = np.column_stack([k, k + 1, k + n[0] + 2, k + n[0] + 1])
-        gf = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]) + len(v)
+    def of(
+        cls, mesh: trimesh.Trimesh, ground_z_m: float | None, edge_m: float = SURFACE_EDGE_M
+    ) -> Surface:
+        """The mesh subdivided to `edge_m`, plus a ground square at `ground_z_m` (None: none)."""
+        v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, edge_m)
+        gv, gf = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+        if ground_z_m is not None:
+            lo = mesh.bounds[0, :2] - GROUND_EXTENT_M
+            hi = mesh.bounds[1, :2] + GROUND_EXTENT_M
+            n = np.maximum(np.ceil((hi - lo) / GROUND_CELL_M).astype(int), 1)
+            gx, gy = np.meshgrid(
+                np.linspace(lo[0], hi[0], n[0] + 1), np.linspace(lo[1], hi[1], n[1] + 1)
+            )
+            gv = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, ground_z_m)])
+            k = (np.arange(n[1])[:, None] * (n[0] + 1) + np.arange(n[0])[None, :]).ravel()
+            quads = np.column_stack([k, k + 1, k + n[0] + 2, k + n[0] + 1])
+            gf = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]) + len(v)
         both = trimesh.Trimesh(np.concatenate([v, gv]), np.concatenate([f, gf]), process=False)
         both.update_faces(both.area_faces > 1e-9)  # degenerate slivers have no normal
         normals = both.face_normals
@@ -190,6 +194,7 @@ class Links:
     px: np.ndarray  # (p,) its pixel area in that view's image
     a: np.ndarray  # (q,) int32 observation indices of the matched pairs, a < b
     b: np.ndarray
+    tri: np.ndarray  # (p,) the surface triangle of each observation
 
     def image_areas(self, n: int) -> np.ndarray:
         """(n, n): [i, j] the pixel area in image i of the surface views i and j both see
@@ -226,7 +231,7 @@ def links(
         ok = _within_tilt(J[a], J[b], max_tilt)
         found_a.append(a[ok].astype(np.int32))
         found_b.append(b[ok].astype(np.int32))
-    return Links(cam, px, np.concatenate(found_a), np.concatenate(found_b))
+    return Links(cam, px, np.concatenate(found_a), np.concatenate(found_b), tri)
 
 
 def image_areas(
@@ -589,3 +594,18 @@ def orbit_pool(
         return pos, R
     clear = trimesh.proximity.closest_point(scene, pos)[1] >= margin_m
     return pos[clear], R[clear]
+
+
+def orbit_pools(
+    mesh: trimesh.Trimesh,
+    camera: Camera,
+    orbit: tuple[float, float, float, float],
+    buildings: list[np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (a, 3) and R_world_from_cam (a, 3, 3) of each building's orbit (`buildings`:
+    face indices of `mesh`; `orbit_pool` at `orbit`), clear of the others' margin."""
+    if len(buildings) == 1:  # its own orbit keeps the margin: no filter by the scene
+        rings = [orbit_pool(mesh, camera, orbit)]
+    else:
+        rings = [orbit_pool(jobs.submesh(mesh, faces), camera, orbit, mesh) for faces in buildings]
+    return np.concatenate([p for p, _ in rings]), np.concatenate([r for _, r in rings])

@@ -35,6 +35,7 @@ from pnd_fly.planner.orientation import (
     pitch_for_near_ground,
 )
 from pnd_fly.planner.raycast import RayCaster
+from pnd_fly.planner.tracks import POOL_OVERLAP, fill_network
 from pnd_fly.planner.viewpoints import Viewpoint, viewpoints_from_poses
 
 log = logging.getLogger(__name__)
@@ -92,6 +93,9 @@ class PlanParams:
     # joined network (departure, README): where the predicted match graph of the selected views
     # (`planner.matchgraph`) has several parts, add the fewest orbit views that join them
     join_parts: bool = True
+    # track fill (departure, README): up to this many views of a dense orbit where the selected
+    # views' predicted feature tracks are short (`planner.tracks`); with `views`, within it
+    fill_views: int = 0
 
     def validate(self) -> None:
         checks = [
@@ -124,6 +128,11 @@ class PlanParams:
                 "match angle must be in (0, 180) deg",
             ),
             (self.far_ground_m is None or self.far_ground_m > 0, "far ground must be > 0 m"),
+            (self.fill_views >= 0, "fill views must be >= 0"),
+            (
+                self.views is None or self.fill_views < self.views,
+                "fill views must be fewer than views",
+            ),
         ]
         for ok, message in checks:
             if not ok:
@@ -449,17 +458,9 @@ def _with_skeleton(
     the others' margin; after any thinning to fit, so it is never thinned), and its size."""
     if params.skeleton_overlap is None:
         return c, 0
-    orbit = (params.gsd_m, params.margin_m, params.min_height_m, params.skeleton_overlap)
     with timer.stage("candidates"):
-        if len(buildings) == 1:  # its own orbit keeps the margin: no filter by the scene
-            rings = [matchgraph.orbit_pool(mesh, camera, orbit)]
-        else:
-            rings = [
-                matchgraph.orbit_pool(jobs.submesh(mesh, faces), camera, orbit, mesh)
-                for faces in buildings
-            ]
-    pos = np.concatenate([p for p, _ in rings])
-    R = np.concatenate([r for _, r in rings])
+        orbit = (params.gsd_m, params.margin_m, params.min_height_m, params.skeleton_overlap)
+        pos, R = matchgraph.orbit_pools(mesh, camera, orbit, buildings)
     return cand.with_fixed(c, pos, R, sub), len(pos)
 
 
@@ -554,22 +555,36 @@ def _finish(
     if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
         c = _near_ground(c, k, camera, ground_z, params.far_ground_m)
     n_turned = int(np.count_nonzero(c.pitch_rad[k] != pitch_before))
+    if params.views is not None:  # room for the track fill
+        k = k[: params.views - params.fill_views]
+    filled, fill_summary = (np.zeros((0, 3)), np.zeros((0, 3, 3))), {}
+    if params.fill_views:
+        with timer.stage("track fill"):
+            orbit = (params.gsd_m, params.margin_m, params.min_height_m, POOL_OVERLAP)
+            views = (c.positions[k], c.R_world_from_cam[k])
+            filled, fill_summary = fill_network(
+                mesh, caster, camera, views, orbit, buildings, params.fill_views
+            )
+    n_fill = len(filled[0])
     joined = matchgraph.Joined.none(0, 0)  # not predicted
     if params.join_parts:
         with timer.stage("match graph"):
             joined = matchgraph.join(
-                mesh, caster, camera, c.positions[k], c.R_world_from_cam[k], ground_z,
+                mesh, caster, camera, np.concatenate([c.positions[k], filled[0]]),
+                np.concatenate([c.R_world_from_cam[k], filled[1]]), ground_z,
                 (params.gsd_m, params.margin_m, params.min_height_m, params.orbit_overlap),
                 buildings,
             )  # fmt: skip
     n_join = len(joined.positions_local_m)
-    if params.views is not None and n_join >= params.views:
+    if params.views is not None and n_fill + n_join >= params.views:
         joined, n_join = matchgraph.Joined.none(joined.parts_before, joined.registered_before), 0
-    if params.views is not None and len(k) + n_join > params.views:
-        k = k[: params.views - n_join]
+    if params.views is not None and len(k) + n_fill + n_join > params.views:
+        k = k[: params.views - n_fill - n_join]
     vps = _viewpoints(c, k, support0)
+    vps += viewpoints_from_poses(*filled, len(vps))
     vps += viewpoints_from_poses(joined.positions_local_m, joined.R_world_from_cam, len(vps))
     return vps, {
+        **fill_summary,
         "pitched_down_for_near_ground": n_turned,
         "match_graph_parts": joined.parts_before,
         "joining_views": n_join,

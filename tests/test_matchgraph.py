@@ -121,7 +121,8 @@ def _links(obs_cams: list[int], matched: list[tuple[int, int]], px: float = 0.1)
     """Links of observations (one per entry of `obs_cams`, each covering `px` of an image of
     1 pixel) and the matched observation pairs `matched`."""
     a, b = np.array(matched, dtype=np.int32).T
-    return mg.Links(np.array(obs_cams), np.full(len(obs_cams), px), a, b)
+    n = len(obs_cams)
+    return mg.Links(np.array(obs_cams), np.full(n, px), a, b, np.arange(n))
 
 
 # observations 0-2 of views 0-2 at one triangle, all matched (a 3D point); view 3's only

@@ -194,6 +194,14 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         "of a model; default %(default)s; 0: off)",
     )
     parser.add_argument(
+        "--fill-views",
+        type=int,
+        default=d.fill_views,
+        metavar="N",
+        help="track fill: up to N views of a dense orbit where the predicted feature tracks "
+        "are short (parapets, recesses seen only obliquely; within --views; default off)",
+    )
+    parser.add_argument(
         "--no-join",
         action="store_true",
         help="do not add the orbit views that join the parts of the plan's predicted match "
@@ -229,6 +237,7 @@ def params_from_args(args: argparse.Namespace) -> PlanParams:
         skeleton_overlap=None if args.no_skeleton else args.skeleton,
         far_ground_m=None if args.far_ground == 0 else args.far_ground,
         join_parts=not args.no_join,
+        fill_views=args.fill_views,
     )
     if args.oblique:
         params = replace(params, oblique_deg=(15.0, 30.0), max_pitch_deg=0.0)
