@@ -52,6 +52,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "target-1-views-62": {"target": 1.0, "views": 62},  # 0.7x the 89-image orbit, filled
     "skeleton-0.5-target-1-views-62": {"skeleton_overlap": 0.5, "target": 1.0, "views": 62},
     "oblique-target-1-views-62": {"oblique_deg": (20.0, 40.0, 60.0), "target": 1.0, "views": 62},
+    # track fill (planner.tracks): the selection's first 62 - N views, then up to N orbit views
+    "fill-6-views-62": {"fill_views": 6, "views": 62},
+    "fill-11-views-62": {"fill_views": 11, "views": 62},
+    "fill-16-views-62": {"fill_views": 16, "views": 62},
+    "fill-20-views-62": {"fill_views": 20, "views": 62},
+    "oblique-fill-11-views-62": {"oblique_deg": (20.0, 40.0, 60.0), "fill_views": 11, "views": 62},
     "seeded-paper": {"skeleton_overlap": 0.1, "min_views": 0},
     "seeded-paper-target-0.99": {"skeleton_overlap": 0.1, "min_views": 0, "target": 0.99},
     "paper-max-angle-60": {"max_angle_deg": 60.0, "min_views": 0, "skeleton_overlap": None},

@@ -20,10 +20,11 @@ of `pool` (the orbit at `POOL_OVERLAP` front overlap: neighbours ~12 deg apart o
 most raises the tracked area, a triangle brought to one link counting half, until it has added
 `n` or the best adds less than `MIN_GAIN` of the surface.
 
-Calibrated on the tower's seven SfM models (seeded plans, orbits of 51, 62 and 89 images): at a
-tilt of 1.2 the predicted tracked share orders the six networks of 51-89 images as SfM's
-completeness does but for two within 0.1 point of each other; at 1.5 (the match graph's bound,
-which decides whether two *images* match) it does not (the 51-image orbit first).
+Calibrated on seven SfM models of the tower (orbits of 51, 62 and 89 images, the seeded plan of
+51, three plans of 62): at a tilt of 1.2 the predicted tracked share (orbit-89 98.7 %, the plans
+94.9-97.2 %, orbit-62 96.2 %, orbit-51 76.0 %) ranks the seven as SfM's completeness does
+(98.7 ... 92.1 %) but for two 0.07 points apart; at 1.5 (the match graph's bound, which decides
+whether two *images* match) it ranks the 51-image orbit first. Effect: README, "Track fill".
 """
 
 from __future__ import annotations
@@ -136,6 +137,8 @@ def fill(
     plan.selected[:] = True
     short = plan.degrees()[2] < 2
     total, done = surface.areas.sum(), surface.areas[~short].sum()
+    if not short.any():  # every triangle tracked already
+        return Fill(np.zeros(0, dtype=np.int64), 1.0, 1.0)
     part = matchgraph.Surface(*(np.asarray(f)[short] for f in dataclasses.astuple(surface)))
     both = tuple(np.concatenate([v, p]) for v, p in zip(views, pool, strict=True))
     tracks = _tracks_on(part, caster, camera, both, distance_m)  # type: ignore[arg-type]

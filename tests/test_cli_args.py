@@ -91,3 +91,10 @@ def test_georef_show_converts_a_negative_local_point(
     assert main(argv) == 0
     assert main(["georef", "show", str(g), "--local", "-5,-3,0"]) == 0
     assert "lat -33.80" in capsys.readouterr().out
+
+
+def test_plan_refuses_skeleton_with_no_skeleton(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_:
+        parse_args(["plan", "m.ply", "-o", "o", "--skeleton", "0.5", "--no-skeleton"])
+    assert exit_.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err

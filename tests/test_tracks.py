@@ -8,12 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
+from scenes import box_building
 
 from pnd_fly.errors import InputError
 from pnd_fly.planner import matchgraph as mg
 from pnd_fly.planner import tracks
 from pnd_fly.planner.camera import load_camera
 from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
+from pnd_fly.planner.raycast import RayCaster
 
 CAM = load_camera("lx3")
 
@@ -83,3 +85,10 @@ def test_cli_fill_views_is_off_by_default():
     assert params_from_args(parse_args(["plan", "m.ply", "-o", "o"])).fill_views == 0
     on = params_from_args(parse_args(["plan", "m.ply", "-o", "o", "--fill-views", "8"]))
     assert on.fill_views == 8
+
+
+def test_fill_adds_nothing_where_every_triangle_is_tracked():
+    box = box_building((8, 8, 6))  # its orbit tracks all of it
+    pool = mg.orbit_pool(box, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP))
+    got = tracks.fill(box, RayCaster(box), CAM, pool, pool, CAM.distance_for_gsd(0.012), 5)
+    assert got.added.size == 0 and got.tracked_before == got.tracked_after == 1.0

@@ -171,7 +171,8 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         help="a triangle also needs K selected views within 30 deg of its normal (or one per "
         "such histogram bin it has; default %(default)s; 0: the paper's conditions alone)",
     )
-    parser.add_argument(
+    seeded = parser.add_mutually_exclusive_group()
+    seeded.add_argument(
         "--skeleton",
         type=float,
         default=d.skeleton_overlap,
@@ -179,7 +180,7 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         help="seeded selection: each building's orbit at this front overlap first, then the "
         "paper's greedy choice for what it leaves (default %(default)s)",
     )
-    parser.add_argument(
+    seeded.add_argument(
         "--no-skeleton",
         action="store_true",
         help="no seeded selection: the paper's greedy choice alone (default: seeded)",
