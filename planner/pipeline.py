@@ -548,13 +548,15 @@ def _finish(
 ) -> tuple[list[Viewpoint], dict[str, int]]:
     """The selected candidates `k` as viewpoints, pitched for near ground, then the orbit views
     that join their predicted match graph (`matchgraph.join`, with `params.join_parts`); with a
-    view cap (`params.views`) the greedy choice's last views make room for them (none when
-    they alone would fill it). Returns the viewpoints and their summary figures."""
+    view cap (`params.views`) the greedy choice's last views make room for the track fill's
+    (`params.fill_views`) and for them (none when they alone would fill it). Returns the
+    viewpoints and their summary figures."""
     ground_z = float(params.ground_z_m)  # type: ignore[arg-type]
     pitch_before = c.pitch_rad[k]
     if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
         c = _near_ground(c, k, camera, ground_z, params.far_ground_m)
     n_turned = int(np.count_nonzero(c.pitch_rad[k] != pitch_before))
+    k_all = k
     if params.views is not None:  # room for the track fill
         k = k[: params.views - params.fill_views]
     filled, fill_summary = (np.zeros((0, 3)), np.zeros((0, 3, 3))), {}
@@ -578,8 +580,8 @@ def _finish(
     n_join = len(joined.positions_local_m)
     if params.views is not None and n_fill + n_join >= params.views:
         joined, n_join = matchgraph.Joined.none(joined.parts_before, joined.registered_before), 0
-    if params.views is not None and len(k) + n_fill + n_join > params.views:
-        k = k[: params.views - n_fill - n_join]
+    if params.views is not None:  # the selection's next views where the fill added fewer
+        k = k_all[: params.views - n_fill - n_join]
     vps = _viewpoints(c, k, support0)
     vps += viewpoints_from_poses(*filled, len(vps))
     vps += viewpoints_from_poses(joined.positions_local_m, joined.R_world_from_cam, len(vps))

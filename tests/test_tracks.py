@@ -92,3 +92,11 @@ def test_fill_adds_nothing_where_every_triangle_is_tracked():
     pool = mg.orbit_pool(box, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP))
     got = tracks.fill(box, RayCaster(box), CAM, pool, pool, CAM.distance_for_gsd(0.012), 5)
     assert got.added.size == 0 and got.tracked_before == got.tracked_after == 1.0
+
+
+def test_a_fill_that_adds_fewer_views_leaves_the_cap_to_the_selection():
+    block = box_building((16, 16, 15))  # its seeded orbit already tracks all of it
+    params = PlanParams(gsd_m=0.012, views=30, target=1.0)  # the selection alone fills 30
+    vps, s = plan_viewpoints(block, CAM, replace(params, fill_views=25))
+    assert s["track_fill_views"] < 25
+    assert len(vps) == 30
