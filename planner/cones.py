@@ -169,27 +169,18 @@ def _candidate_faces(
     np.maximum.at(pr, patch, np.linalg.norm(centres - pc[patch], axis=1))
     fc = tri.mean(axis=1)
     fr = np.linalg.norm(tri - fc[:, None, :], axis=2).max(axis=1)
-    fn = face_normals
     # the faces whose bounding spheres come within reach of each patch's (a superset of the
-    # reach test below), from a k-d tree of the face centres: work bounded by the neighbourhood
-    near = cKDTree(fc).query_ball_point(pc, reach_m + pr + fr.max(initial=0.0) + 1e-6)
+    # reach test below), from a k-d tree of the face centres: work bounded by the neighbourhood;
+    # sorted, so the pairs come by patch, then by face
+    near = cKDTree(fc).query_ball_point(
+        pc, reach_m + pr + fr.max(initial=0.0) + 1e-6, return_sorted=True
+    )
     pi = np.repeat(np.arange(n_p), [len(q) for q in near])
     gi = np.concatenate([np.asarray(q, dtype=np.int64) for q in near] + [np.zeros(0, np.int64)])
-    order = np.lexsort((gi, pi))
-    pi, gi = pi[order], gi[order]
-    # face-level: vertices of G above the plane of F (by more than half the cap)
-    f = patch_face[pi]
-    height = (
-        np.einsum("kvi,ki->kv", tri[gi], fn[f]) - np.einsum("ki,ki->k", tri[f, 0], fn[f])[:, None]
-    )
-    front = (height.max(axis=1) >= 0.5 * cap_m) & (gi != f)
-    pi, gi = pi[front], gi[front]
-    rel = fc[gi] - pc[pi]
-    dist2 = np.einsum("ij,ij->i", rel, rel)
-    rho = fr[gi] + pr[pi]
-    keep = _sphere_meets_cone(
-        rel, dist2, fn[patch_face[pi]], rho, np.cos(angle_rad), np.sin(angle_rad), reach_m
-    )
+    keep, dist2 = _front_and_near(
+        pi, gi, patch_face, tri, face_normals, pc, pr, fc, fr,
+        np.array([np.cos(angle_rad), np.sin(angle_rad), reach_m, cap_m]),
+    )  # fmt: skip
     pi, gi, dist2 = pi[keep], gi[keep], dist2[keep]
     # every patch's nearest face first, so that a triangle whose cone a near face meets is
     # settled by its first tests
@@ -197,24 +188,65 @@ def _candidate_faces(
     return pi[by_patch], gi[by_patch]
 
 
-def _sphere_meets_cone(
-    rel: np.ndarray,
-    dist2: np.ndarray,
-    axis: np.ndarray,
-    rho: np.ndarray,
-    cos_half: float | np.ndarray,
-    sin_half: float | np.ndarray,
-    reach_m: float,
-) -> np.ndarray:
-    """(k,) bool: spheres at `rel` (k, 3) from cone apices (squared distance dist2 (k,), radius
-    rho (k,)) may meet the cones (unit axis (k, 3), half-angle of cosine `cos_half` and sine
-    `sin_half`, scalars or (k,)) within `reach_m`: the sphere holds the apex, or its centre is
-    within the half-angle + asin(rho / distance) of the axis (in cosines: along >= cos(half)
-    sqrt(dist2 - rho^2) - sin(half) rho)."""
-    along = np.einsum("ij,ij->i", rel, axis)
-    slack = np.sqrt(np.maximum(dist2 - rho * rho, 0.0))
-    cone = along >= cos_half * slack - sin_half * rho
-    return (dist2 <= (reach_m + rho) ** 2) & ((dist2 <= rho * rho) | cone)
+@numba.njit(cache=True, nogil=True)
+def _front_and_near(
+    pi: np.ndarray,
+    gi: np.ndarray,
+    patch_face: np.ndarray,
+    tri: np.ndarray,
+    fn: np.ndarray,
+    pc: np.ndarray,
+    pr: np.ndarray,
+    fc: np.ndarray,
+    fr: np.ndarray,
+    limits: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`_candidate_faces`' tests of its (patch pi, face gi) pairs (k,): (k,) bool, face G
+    (vertices tri (f, 3, 3), unit normals fn (f, 3), bounding spheres fc (f, 3), fr (f,)) is
+    not the patch's face F = patch_face[p], a vertex of G lies above F's plane by at least half
+    the cap, and G's bounding sphere may meet the cone from the patch's (pc (p, 3), pr (p,)),
+    axis F's normal, within reach (`limits`: cosine and sine of the half-angle, reach, cap):
+    the sphere holds the apex, or its centre is within the half-angle + asin(rho / distance)
+    of the axis (in cosines: along >= cos(half) sqrt(dist2 - rho^2) - sin(half) rho); and (k,)
+    the squared distance of the sphere centres. Compiled: one pass, no (k, 3, 3) gathers
+    (grid16: 2M pairs, 1 s in numpy), the same float64 sums in the same order as its einsums."""
+    cos_half, sin_half, reach_m, cap_m = limits[0], limits[1], limits[2], limits[3]
+    keep = np.zeros(len(pi), dtype=np.bool_)
+    dist2 = np.zeros(len(pi))
+    for k in range(len(pi)):
+        p, g = pi[k], gi[k]
+        f = patch_face[p]
+        if g == f:
+            continue
+        n0, n1, n2 = fn[f, 0], fn[f, 1], fn[f, 2]
+        base = 0.0
+        base += tri[f, 0, 0] * n0
+        base += tri[f, 0, 1] * n1
+        base += tri[f, 0, 2] * n2
+        top = -np.inf
+        for v in range(3):
+            h = 0.0
+            h += tri[g, v, 0] * n0
+            h += tri[g, v, 1] * n1
+            h += tri[g, v, 2] * n2
+            top = max(top, h - base)
+        if not top >= 0.5 * cap_m:
+            continue
+        r0, r1, r2 = fc[g, 0] - pc[p, 0], fc[g, 1] - pc[p, 1], fc[g, 2] - pc[p, 2]
+        d2 = 0.0
+        d2 += r0 * r0
+        d2 += r1 * r1
+        d2 += r2 * r2
+        rho = fr[g] + pr[p]
+        along = 0.0
+        along += r0 * n0
+        along += r1 * n1
+        along += r2 * n2
+        slack = np.sqrt(max(d2 - rho * rho, 0.0))
+        cone = along >= cos_half * slack - sin_half * rho
+        dist2[k] = d2
+        keep[k] = d2 <= (reach_m + rho) ** 2 and (d2 <= rho * rho or cone)
+    return keep, dist2
 
 
 @numba.njit(cache=True, nogil=True)
