@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from pnd_fly.errors import PlanningError
+from pnd_fly.planner import memory
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.visibility import Pairs
 
@@ -206,9 +207,11 @@ class Histograms:
     def from_reduced(
         cls, reduced: ReducedPairs, centres: np.ndarray, positions: np.ndarray
     ) -> Histograms:
-        """Scatter the reduced segments into slot order by a counting sort, stable (camera
-        order within a slot), freeing each segment once written, and index the pairs by camera;
-        count the distinct cells of each camera on the way (`_scatter_segment`)."""
+        """Scatter the reduced pairs into slot order by a counting sort, stable (camera order
+        within a slot), and index the pairs by camera: each pair's destination overwrites its
+        slot in `reduced.slot` (camera order), which becomes `cam_order` (no fresh array: on
+        this VM fresh memory is the cost, bench_planner.md); count the distinct cells of each
+        camera on the way (`_scatter_pairs`). Empties `reduced`."""
         n_tris, n_cams, n_bins, n_pairs = (
             len(centres),
             len(positions),
@@ -219,20 +222,14 @@ class Histograms:
         np.cumsum(reduced.slot_count, out=slot_ptr[1:])
         fill = slot_ptr[:-1].copy()
         bits = cell_bits(reduced.grid)
-        # written at random (the scatter): numpy's huge pages, faulted in as written (populated
-        # first, or in small pages, grid16's clustering took 1-3 s more, bench_planner.md)
+        # written at random (the scatter): numpy's huge pages, faulted in as written (in small
+        # pages the scatter was 2 s faster, but grid16's selection, reading it and the camera
+        # index, 1.5-3 s slower; populated first, clustering 1-3 s slower; bench_planner.md)
         key = np.empty(n_pairs, dtype=key_dtype(n_cams, reduced.grid))
-        cam_order = np.empty(n_pairs, dtype=np.int32 if n_pairs < 2**31 else np.int64)
         cells_seen = np.zeros(n_cams, dtype=np.int64)
-        done = 0
-        parts = reduced.parts
-        parts.reverse()  # pop from the end: each segment is freed once written
-        while parts:
-            first_cam, per_cam, slot, c = parts.pop()
-            done = _scatter_segment(
-                first_cam, per_cam, slot, c, fill, key, cam_order, done, bits, cells_seen
-            )
-            del slot, c
+        cam_order = reduced.slot
+        _scatter_pairs(reduced.cam_count, cam_order, reduced.cell, fill, key, bits, cells_seen)
+        reduced.slot = reduced.cell = np.zeros(0, dtype=cam_order.dtype)  # the cells freed
         if not np.array_equal(fill, slot_ptr[1:]):  # a camera listed a triangle twice
             raise ValueError("duplicate camera-triangle pairs in the visibility chunks")
         cam_ptr = np.zeros(n_cams + 1, dtype=np.int64)
@@ -289,51 +286,46 @@ class Histograms:
 
 
 @numba.njit(cache=True, nogil=True)
-def _scatter_segment(
-    first_cam: int,
+def _scatter_pairs(
     per_cam: np.ndarray,
     slot: np.ndarray,
     cell: np.ndarray,
     fill: np.ndarray,
     key: np.ndarray,
-    cam_order: np.ndarray,
-    done: int,
     bits: int,
     cells_seen: np.ndarray,
-) -> int:
-    """`Histograms.from_reduced`'s pass over one reduced segment (cameras first_cam + j with
-    per_cam[j] pairs each, their `slot` and `cell`, camera-major): each pair's destination in
-    slot order is the next free position `fill` of its slot (a counting sort, stable: camera
-    order within a slot), where its key camera << bits | cell goes; the destinations follow
-    cam_order[done:] in camera order, and each camera's distinct cells go to `cells_seen`.
-    Returns the new `done`. A camera's reads of `fill` all precede its writes, so a triangle
-    listed twice by one camera leaves `fill` short of the slot ends (the caller's check), as
-    numpy's gather then scatter did. Compiled: one pass, no temporaries per camera (numpy's
-    gathers per camera cost grid16 1.2 s of Python calls)."""
+) -> None:
+    """`Histograms.from_reduced`'s pass over the reduced pairs (camera j has per_cam[j] of
+    them, their `slot` and `cell` camera-major): each pair's destination in slot order is the
+    next free position `fill` of its slot (a counting sort, stable: camera order within a
+    slot), where its key camera << bits | cell goes, and overwrites its slot (`slot` becomes
+    the camera index: the destinations in camera order); each camera's distinct cells go to
+    `cells_seen`. A camera's reads of `fill` all precede its writes, so a triangle listed
+    twice by one camera leaves `fill` short of the slot ends (the caller's check), as numpy's
+    gather then scatter did. Compiled: one pass, no temporaries per camera (numpy's gathers
+    per camera cost grid16 1.2 s of Python calls)."""
     seen = np.zeros(1 << bits, dtype=np.bool_)
     dest = np.empty(max(np.int64(per_cam.max()) if len(per_cam) else 0, 1), dtype=np.int64)
     q0 = 0
     for j in range(len(per_cam)):
         n = per_cam[j]
-        cam_key = np.int64(first_cam + j) << bits
+        cam_key = np.int64(j) << bits
         for i in range(n):
             dest[i] = fill[slot[q0 + i]]
         distinct = 0
         for i in range(n):
             q, d = q0 + i, dest[i]
             fill[slot[q]] = d + 1
+            slot[q] = d
             cl = np.int64(cell[q])
             key[d] = cam_key | cl
-            cam_order[done + i] = d
             if not seen[cl]:
                 seen[cl] = True
                 distinct += 1
         for i in range(n):
             seen[np.int64(cell[q0 + i])] = False
-        cells_seen[first_cam + j] = distinct
+        cells_seen[j] = distinct
         q0 += n
-        done += n
-    return done
 
 
 def cell_dtype(grid: tuple[int, int]) -> type[np.unsignedinteger] | type[np.signedinteger]:
@@ -351,58 +343,54 @@ def key_dtype(n_cams: int, grid: tuple[int, int]) -> type[np.unsignedinteger]:
     return np.uint32 if n_cams << cell_bits(grid) <= 2**32 else np.uint64
 
 
-SEGMENT_PAIRS = 1 << 25
-"""Reduced chunks are written into segments of this many pairs: arrays of >= 32 MiB, which the
-allocator maps (the untouched tail of the last one costs no memory) and returns to the system
-when `Histograms.from_reduced` frees them (glibc keeps small freed blocks in its heap, so
-freeing chunks one by one did not lower the peak: Big Ben, 194M pairs, 1.7 GB)."""
+FIRST_PAIRS = 1 << 25
+"""Room for this many reduced pairs at first; doubled whenever a chunk does not fit."""
 
 
-class _Segments:
-    """The parts of `ReducedPairs`: (first camera, pairs per camera, slot, cell) per segment,
-    each chunk's slots and cells written into the open segment's buffers (no copy later)."""
+class _PairBuffer:
+    """The slot and cell arrays of `ReducedPairs`, written chunk by chunk (views of the free
+    room for the caller to write: no copy later), in small pages faulted in as written (written
+    and read in order: numpy's huge pages cost 6x more to fault in on this VM, bench_planner.md),
+    grown in place (`memory.resized`: remapped, not copied)."""
 
-    def __init__(self, slot_type: type[np.integer], cell_type: type[np.integer]) -> None:
-        self.types = (slot_type, cell_type)
-        self.parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
-        self.buffers: tuple[np.ndarray, np.ndarray] | None = None
+    def __init__(self, n_slots: int, cell_type: type[np.integer]) -> None:
+        self.n_slots = n_slots
+        self.slot = memory.empty(FIRST_PAIRS, self._slot_type(FIRST_PAIRS), fault_in=False)
+        self.cell = memory.empty(FIRST_PAIRS, cell_type, fault_in=False)
         self.n = 0
-        self.cams: list[tuple[int, np.ndarray]] = []  # the open segment's chunks
 
-    def reserve(self, start: int, cams: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Room for a chunk of k pairs from camera `start` with `cams` pairs per camera
-        (cameras after its last camera with a pair get 0): its (k,) slot and cell views into the
-        open segment's buffers, for the caller to write (no copy of the chunk later)."""
-        if self.buffers is None or self.n + k > len(self.buffers[0]):
-            self.close()
-            size = max(SEGMENT_PAIRS, k)
-            self.buffers = (np.empty(size, self.types[0]), np.empty(size, self.types[1]))
-        views = self.buffers[0][self.n : self.n + k], self.buffers[1][self.n : self.n + k]
+    def _slot_type(self, capacity: int) -> type[np.signedinteger]:
+        """int32 while slots and positions (the slots become `cam_order`) fit, else int64."""
+        return np.int32 if max(self.n_slots, capacity) < 2**31 else np.int64
+
+    def reserve(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Room for k more pairs: their (k,) slot and cell views, for the caller to write before
+        the next call (which may move the arrays)."""
+        if self.n + k > len(self.slot):
+            capacity = max(2 * len(self.slot), self.n + k)
+            if self._slot_type(capacity) != self.slot.dtype:  # beyond 2^31 pairs: int64
+                self.slot = self.slot[: self.n].astype(self._slot_type(capacity))
+            self.slot = memory.resized(self.slot, capacity)
+            self.cell = memory.resized(self.cell, capacity)
+        views = self.slot[self.n : self.n + k], self.cell[self.n : self.n + k]
         self.n += k
-        self.cams.append((start, cams))
         return views
 
-    def close(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
-        """Close the open segment; the parts so far."""
-        if self.buffers is not None:
-            first, last = self.cams[0][0], self.cams[-1][0] + len(self.cams[-1][1])
-            per_cam = np.zeros(last - first, dtype=np.int64)
-            for start, cams in self.cams:
-                per_cam[start - first : start - first + len(cams)] = cams
-            slot, cell = self.buffers
-            self.parts.append((first, per_cam, slot[: self.n], cell[: self.n]))
-        self.buffers, self.n, self.cams = None, 0, []
-        return self.parts
+    def close(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (n,) slot and cell arrays of the pairs written (the room beyond released)."""
+        return memory.resized(self.slot, self.n), memory.resized(self.cell, self.n)
 
 
 @dataclass
 class ReducedPairs:
-    """Visibility chunks reduced to 5 bytes per pair (9 beyond 2^31 slots), in camera order,
-    with the counts a counting sort needs. `parts`: (first camera, pairs per camera, slot
-    tri * (n_bins + 1) + bin (int32, or int64 when there are more slots), cell (`cell_dtype`))
-    per segment of chunks (`SEGMENT_PAIRS`); emptied by `Histograms.from_reduced`."""
+    """Visibility chunks reduced to 5 bytes per pair (9 beyond 2^31 slots or pairs), in camera
+    order, with the counts a counting sort needs: `slot` tri * (n_bins + 1) + bin (int32, or
+    int64 beyond 2^31 slots or pairs) and `cell` (`cell_dtype`) of each pair, camera by camera
+    (camera j's pairs follow those of the cameras before it, `cam_count[j]` of them); emptied by
+    `Histograms.from_reduced` (`slot` becomes its `cam_order`)."""
 
-    parts: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]
+    slot: np.ndarray  # (p,)
+    cell: np.ndarray  # (p,)
     slot_count: np.ndarray  # (n_tris * (n_bins + 1),) pairs per (triangle, bin) slot
     cam_count: np.ndarray  # (n_cams,) pairs per camera
     cam_hist_count: np.ndarray  # (n_cams,) of them, pairs at up to the maximum angle
@@ -429,16 +417,16 @@ def reduce_chunks(
     """Reduce a stream of camera chunks (first camera, pairs with `cam` counted from it, in
     camera order, as `visibility.iter_visible_pairs` yields them) at once to what the histograms
     keep: the (triangle, bin) slot (bin n_bins beyond the maximum angle) and overlap-grid cell.
-    `Histograms.from_reduced` writes the 8-byte form while it frees these 5 bytes, segment by
-    segment (the full pair list of `visibility.Pairs` takes 24 alone). More than `max_pairs` pairs raise
-    `PlanningError` (memory guard). `on_chunk(cameras, pairs)` is called per chunk."""
+    `Histograms.from_reduced` turns these 5 bytes into the 8-byte form (its camera index in
+    place of the slots, 4 new bytes of key; the full pair list of `visibility.Pairs` takes 24
+    alone). More than `max_pairs` pairs raise `PlanningError` (memory guard, before the chunk
+    that exceeds them is written). `on_chunk(cameras, pairs)` is called per chunk."""
     n_bins = int(np.ceil(max_angle_rad / bin_width_rad - 1e-9))
     gx, gy = grid
     slot_count = np.zeros(n_tris * (n_bins + 1), dtype=np.int64)
     cam_count = np.zeros(n_cams, dtype=np.int64)
     cam_hist_count = np.zeros(n_cams, dtype=np.int64)
-    slot_type = np.int32 if len(slot_count) < 2**31 else np.int64
-    segments = _Segments(slot_type, cell_dtype((gx, gy)))
+    buffer = _PairBuffer(len(slot_count), cell_dtype((gx, gy)))
     n_pairs = n_rays = n_cast = 0
     thresholds = np.array(_cos_thresholds(bin_width_rad, max_angle_rad), dtype=np.float32)
     scale = np.float32(gx / camera.width_px), np.float32(gy / camera.height_px)
@@ -447,24 +435,25 @@ def reduce_chunks(
         n_c = int(p.cam[-1]) + 1 if len(p) else 0
         cams = np.diff(np.searchsorted(p.cam, np.arange(n_c + 1, dtype=p.cam.dtype)))
         cam_count[start : start + len(cams)] += cams
-        slot, cell = segments.reserve(start, cams, len(p))
-        _reduce_pairs(
-            p.cos_angle, p.u_px, p.v_px, p.tri, p.cam, thresholds, gx, gy, *scale, slot, cell,
-            slot_count, cam_hist_count[start : start + len(cams)],
-        )  # fmt: skip
         n_pairs += len(p)
-        n_rays += p.n_tested
-        n_cast += p.n_cast
         if max_pairs is not None and n_pairs > max_pairs:
             raise PlanningError(
                 f"more than {max_pairs:,} camera-triangle pairs after {start + len(cams)} of "
                 f"{n_cams} cameras: too large for this machine's memory; "
                 "raise --r (coarser subdivision) or --gsd"
             )
+        slot, cell = buffer.reserve(len(p))
+        _reduce_pairs(
+            p.cos_angle, p.u_px, p.v_px, p.tri, p.cam, thresholds, gx, gy, *scale, slot, cell,
+            slot_count, cam_hist_count[start : start + len(cams)],
+        )  # fmt: skip
+        del slot, cell  # no view into the buffer while it grows
+        n_rays += p.n_tested
+        n_cast += p.n_cast
         if on_chunk:
             on_chunk(start, len(p))
     return ReducedPairs(
-        segments.close(), slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
+        *buffer.close(), slot_count, cam_count, cam_hist_count, n_bins, (gx, gy), n_rays, n_cast
     )
 
 

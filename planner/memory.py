@@ -12,7 +12,9 @@ pages, 0.275 s in small ones; grid16's clustering, whose counting sort scatters 
 took 1-3 s more with its arrays in small pages), and the reduced segments populated in 16 MB
 steps while the visibility threads ran made that stage 4-5 s slower on an idle machine. Where
 the call is not available (older kernels, not Linux) the array is left as it is: the same
-values, only slower.
+values, only slower. Arrays written and read in order are cheapest in small pages faulted in
+as written (`empty(..., fault_in=False)`: grid16's reduced pairs, 1 GB) and grown in place
+(`resized`: remapped by the allocator, neither copied nor zero-filled).
 """
 
 from __future__ import annotations
@@ -65,12 +67,27 @@ def populate(
     return a
 
 
-def empty(n: int, dtype: type[np.generic] | np.dtype) -> np.ndarray:
+def empty(n: int, dtype: type[np.generic] | np.dtype, fault_in: bool = True) -> np.ndarray:
     """np.empty(n, dtype) in small pages (without numpy's huge-page advice), its pages
-    faulted in at once (`populate`): for an array that is written in full and read in runs."""
+    faulted in at once (`populate`) with `fault_in`, else as they are written: for an array
+    that is written in full and read in runs."""
     with _huge_page_advice(False):
         a = np.empty(n, dtype=dtype)
-    return populate(a)
+    return populate(a) if fault_in else a
+
+
+def resized(a: np.ndarray, n: int) -> np.ndarray:
+    """`a` (1-D, owning its data, no view of it in use) resized in place to n elements, the
+    first min(n, len(a)) kept, the others not written: glibc's realloc moves a large block by
+    remapping its pages (`mremap`), no copy and no page touched, and numpy zero-fills the new
+    elements only of a writeable array, so `a` is made read-only for the call. The caller must
+    write every new element before reading it (their values are not defined)."""
+    a.flags.writeable = False
+    try:
+        a.resize(n, refcheck=False)  # refcheck: no other reference may exist (the caller's word)
+    finally:
+        a.flags.writeable = True
+    return a
 
 
 @contextmanager

@@ -27,6 +27,19 @@ def test_populated_arrays_keep_their_values_and_the_advice_is_restored() -> None
     assert int(b.sum()) == 21_000_000
 
 
+def test_resized_arrays_keep_their_values_and_stay_writeable() -> None:
+    a = memory.empty(1 << 22, np.int32, fault_in=False)  # 16 MiB: a mapped block
+    a[:] = np.arange(1 << 22, dtype=np.int32)
+    b = memory.resized(a, 3 << 22)
+    assert b is a and a.shape == (3 << 22,) and a.flags.writeable and a.flags.owndata
+    np.testing.assert_array_equal(a[: 1 << 22], np.arange(1 << 22))
+    a[1 << 22 :] = 5
+    memory.resized(a, 1000)
+    np.testing.assert_array_equal(a, np.arange(1000))
+    small = memory.resized(np.arange(10), 25)  # a heap block: moved by copying, the same values
+    np.testing.assert_array_equal(small[:10], np.arange(10))
+
+
 def _random_histograms(seed: int, duplicate: bool = False) -> clustering.Histograms:
     rng = np.random.default_rng(seed)
     n_cams, n_tris = 70, 300

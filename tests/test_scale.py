@@ -54,10 +54,10 @@ def _reference_histograms(pairs: visibility.Pairs, n_tris: int, grid=(16, 12)):
     return pairs.cam[order], pairs.tri[order], b[order], cell[order], ptr
 
 
-@pytest.mark.parametrize("segment_pairs", [clustering.SEGMENT_PAIRS, 3000])
-def test_streamed_histograms_equal_the_one_shot_sort(scene, monkeypatch, segment_pairs) -> None:
-    """Also with the chunks merged into many segments (3000 pairs)."""
-    monkeypatch.setattr(clustering, "SEGMENT_PAIRS", segment_pairs)
+@pytest.mark.parametrize("first_pairs", [clustering.FIRST_PAIRS, 3000])
+def test_streamed_histograms_equal_the_one_shot_sort(scene, monkeypatch, first_pairs) -> None:
+    """Also with the pair buffer grown many times (from room for 3000 pairs)."""
+    monkeypatch.setattr(clustering, "FIRST_PAIRS", first_pairs)
     sub, c, args = scene
     pairs = visibility.visible_pairs(*args, np.radians(60), 1.5 * 0.008, chunk=16)
     assert len(pairs) > 10_000
@@ -84,8 +84,8 @@ def test_streamed_histograms_equal_the_one_shot_sort(scene, monkeypatch, segment
 
 
 def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
-    """Chunks whose last cameras, or all cameras, see nothing, merged into segments of a few
-    chunks: the same histograms as one chunk of every pair."""
+    """Chunks whose last cameras, or all cameras, see nothing, in a pair buffer grown every
+    few chunks: the same histograms as one chunk of every pair."""
     rng = np.random.default_rng(5)
     n_cams, n_tris = 96, 200
     seen = rng.random((n_cams, n_tris)) < 0.2
@@ -109,7 +109,7 @@ def test_segments_keep_cameras_that_see_nothing_in_place(monkeypatch) -> None:
         fields = (pairs.cam[sel] - start, *(f[sel] for f in (pairs.tri, pairs.cos_angle)))
         rest = (pairs.u_px[sel], pairs.v_px[sel], pairs.depth_m[sel])
         chunks.append((start, visibility.Pairs(*fields, *rest)))
-    monkeypatch.setattr(clustering, "SEGMENT_PAIRS", 700)  # 2-3 chunks per segment
+    monkeypatch.setattr(clustering, "FIRST_PAIRS", 700)  # grown after 2-3 chunks, then more
     streamed = clustering.Histograms.from_chunks(chunks, *geometry)
     for f in (
         "key",

@@ -106,25 +106,24 @@ class _NoMesh:
         return np.ones(len(o), dtype=bool)
 
 
-def _reduced(rng: np.random.Generator, n_cams: int, n_tris: int, grid, n_parts: int):
-    """Random `clustering.ReducedPairs` in `n_parts` segments (each camera's slots distinct,
-    some cameras without pairs), and the (cam, slot, cell) of its pairs in camera order."""
+def _reduced(rng: np.random.Generator, n_cams: int, n_tris: int, grid):
+    """Random `clustering.ReducedPairs` (each camera's slots distinct, some cameras without
+    pairs), and the (cam, slot, cell) of its pairs in camera order."""
     n_bins, n_slots = 4, n_tris * 5
     per_cam = rng.integers(0, 40, n_cams)
     per_cam[[0, 5, -1]] = 0
     cam = np.repeat(np.arange(n_cams), per_cam)
     slot = np.concatenate([rng.choice(n_slots, k, replace=False) for k in per_cam])
     cell = rng.integers(0, grid[0] * grid[1], len(cam))
-    cuts = np.sort(rng.choice(np.arange(1, n_cams), n_parts - 1, replace=False))
-    parts = []
-    for a, b in zip(np.r_[0, cuts], np.r_[cuts, n_cams], strict=True):
-        sel = (cam >= a) & (cam < b)
-        cell_type = clustering.cell_dtype(grid)
-        parts.append(
-            (int(a), per_cam[a:b], slot[sel].astype(np.int32), cell[sel].astype(cell_type))
-        )
     reduced = clustering.ReducedPairs(
-        parts, np.bincount(slot, minlength=n_slots), per_cam, per_cam.copy(), n_bins, grid, 0
+        slot.astype(np.int32),
+        cell.astype(clustering.cell_dtype(grid)),
+        np.bincount(slot, minlength=n_slots),
+        per_cam,
+        per_cam.copy(),
+        n_bins,
+        grid,
+        0,
     )
     return reduced, cam, slot, cell
 
@@ -133,7 +132,7 @@ def _reduced(rng: np.random.Generator, n_cams: int, n_tris: int, grid, n_parts: 
 def test_the_counting_sort_equals_a_stable_argsort(grid) -> None:
     rng = np.random.default_rng(21)
     n_cams, n_tris = 300, 120
-    reduced, cam, slot, cell = _reduced(rng, n_cams, n_tris, grid, 4)
+    reduced, cam, slot, cell = _reduced(rng, n_cams, n_tris, grid)
     h = clustering.Histograms.from_reduced(reduced, np.zeros((n_tris, 3)), np.zeros((n_cams, 3)))
     order = np.argsort(slot, kind="stable")  # camera order within a slot
     bits = clustering.cell_bits(grid)
