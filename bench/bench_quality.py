@@ -53,6 +53,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "skeleton-0.5-target-1-views-62": {"skeleton_overlap": 0.5, "target": 1.0, "views": 62},
     "oblique-target-1-views-62": {"oblique_deg": (20.0, 40.0, 60.0), "target": 1.0, "views": 62},
     # track fill (planner.tracks): the selection's first 62 - N views, then up to N orbit views
+    "fill-6": {"fill_views": 6},  # no cap: the default plan and up to 6 fill views
     "fill-4-views-62": {"fill_views": 4, "views": 62},
     "fill-6-views-62": {"fill_views": 6, "views": 62},
     "fill-11-views-62": {"fill_views": 11, "views": 62},
