@@ -476,12 +476,12 @@ def _reduce_pairs(
 ) -> None:
     """`reduce_chunks`' pass over one chunk's pairs (p,): the bin (the number of the float32
     `thresholds`, `_cos_thresholds`, above the float32 cosine; n_bins beyond the maximum
-    angle), the slot tri * (n_bins + 1) + bin into `slot` (p,), the overlap-grid cell col + gx row into `cell`
-    (p,), col = int(u * sx) clipped to [0, gx - 1] (float32 product, sx = float32(gx / width);
-    row the same of v), counts
-    slot_count[slot] += 1 and, for the pairs in a histogram, hist_count[cam] += 1 (cam: the
-    chunk's cameras). Compiled: one pass (numpy's eight over each chunk, and its scatter of the
-    slot counts, cost grid16's main thread ~3 s, bench_planner.md), the same integers."""
+    angle), the slot tri * (n_bins + 1) + bin into `slot` (p,), the overlap-grid cell
+    col + gx row into `cell` (p,), col = int(u * sx) clipped to [0, gx - 1] (float32 product,
+    sx = float32(gx / width); row the same of v), counts slot_count[slot] += 1 and, for the
+    pairs in a histogram, hist_count[cam] += 1 (cam: the chunk's cameras). Compiled: one pass
+    (numpy's eight over each chunk, and its scatter of the slot counts, cost grid16's main
+    thread ~3 s, bench_planner.md), the same integers."""
     n_bins = len(thresholds)
     for i in range(len(cos)):
         c = cos[i]

@@ -97,6 +97,10 @@ class Surface:
         e2 = np.cross(normals, e1)
         return cls(both.triangles_center, normals, both.area_faces, np.stack([e1, e2], axis=2))
 
+    def part(self, mask: np.ndarray) -> Surface:
+        """The triangles where `mask` (m,) bool holds."""
+        return Surface(self.centres[mask], self.normals[mask], self.areas[mask], self.basis[mask])
+
 
 def image_jacobians(
     pairs: visibility.Pairs, R_world_from_cam: np.ndarray, basis: np.ndarray, camera: Camera

@@ -97,6 +97,10 @@ class PlanParams:
     # views' predicted feature tracks are short (`planner.tracks`); with `views`, within it
     fill_views: int = 0
 
+    def orbit(self, overlap: float) -> tuple[float, float, float, float]:
+        """(gsd, margin, min height, front overlap) of the building's orbit at `overlap`."""
+        return (self.gsd_m, self.margin_m, self.min_height_m, overlap)
+
     def validate(self) -> None:
         checks = [
             (self.gsd_m > 0, "gsd must be > 0"),
@@ -459,7 +463,7 @@ def _with_skeleton(
     if params.skeleton_overlap is None:
         return c, 0
     with timer.stage("candidates"):
-        orbit = (params.gsd_m, params.margin_m, params.min_height_m, params.skeleton_overlap)
+        orbit = params.orbit(params.skeleton_overlap)
         pos, R = matchgraph.orbit_pools(mesh, camera, orbit, buildings)
     return cand.with_fixed(c, pos, R, sub), len(pos)
 
@@ -562,7 +566,7 @@ def _finish(
     filled, fill_summary = (np.zeros((0, 3)), np.zeros((0, 3, 3))), {}
     if params.fill_views:
         with timer.stage("track fill"):
-            orbit = (params.gsd_m, params.margin_m, params.min_height_m, POOL_OVERLAP)
+            orbit = params.orbit(POOL_OVERLAP)
             views = (c.positions[k], c.R_world_from_cam[k])
             filled, fill_summary = fill_network(
                 mesh, caster, camera, views, orbit, buildings, params.fill_views
@@ -574,7 +578,7 @@ def _finish(
             joined = matchgraph.join(
                 mesh, caster, camera, np.concatenate([c.positions[k], filled[0]]),
                 np.concatenate([c.R_world_from_cam[k], filled[1]]), ground_z,
-                (params.gsd_m, params.margin_m, params.min_height_m, params.orbit_overlap),
+                params.orbit(params.orbit_overlap),
                 buildings,
             )  # fmt: skip
     n_join = len(joined.positions_local_m)

@@ -29,7 +29,6 @@ whether two *images* match) it ranks the 51-image orbit first. Effect: README, "
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -139,9 +138,9 @@ def fill(
     total, done = surface.areas.sum(), surface.areas[~short].sum()
     if not short.any():  # every triangle tracked already
         return Fill(np.zeros(0, dtype=np.int64), 1.0, 1.0)
-    part = matchgraph.Surface(*(np.asarray(f)[short] for f in dataclasses.astuple(surface)))
-    both = tuple(np.concatenate([v, p]) for v, p in zip(views, pool, strict=True))
-    tracks = _tracks_on(part, caster, camera, both, distance_m)  # type: ignore[arg-type]
+    part = surface.part(short)
+    both = np.concatenate([views[0], pool[0]]), np.concatenate([views[1], pool[1]])
+    tracks = _tracks_on(part, caster, camera, both, distance_m)
     tracks.selected[: len(views[0])] = True
     area, added = part.areas, list[int]()
     before = done + tracks.tracked(area) * area.sum()

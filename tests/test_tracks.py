@@ -60,14 +60,13 @@ def test_fill_adds_orbit_views_that_lengthen_the_tracks_within_the_view_cap():
     assert 1 <= s1["track_fill_views"] <= 6
     assert s1["tracked_pct"] > s1["tracked_pct_before_fill"]
     assert len(vps) <= 30 and s1["selected"] == len(vps)
-    filled = vps[len(vps) - s1["joining_views"] - s1["track_fill_views"] :][
-        : s1["track_fill_views"]
-    ]
+    n_selected = len(vps) - s1["joining_views"] - s1["track_fill_views"]
+    filled = vps[n_selected : n_selected + s1["track_fill_views"]]
     assert all(v.triangle == -1 for v in filled)  # orbit views, not candidates
     pool, _ = mg.orbit_pool(tower, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP))
     at = np.array([v.position_local_m for v in filled])
     assert np.abs(pool[None, :, :] - at[:, None, :]).max(axis=2).min(axis=1).max() < 1e-9
-    kept = [v.position_local_m for v in vps[: len(vps) - len(filled) - s1["joining_views"]]]
+    kept = [v.position_local_m for v in vps[:n_selected]]
     assert kept == [v.position_local_m for v in plain[: len(kept)]]  # the selection's first
 
 
