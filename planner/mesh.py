@@ -11,6 +11,10 @@ reads and either repairs what can be repaired without guessing (documented below
 - inward normals: detected per connected component by casting a ray from every face centre
   along its normal; a component whose normals mostly run into the object is flipped. This
   works for open meshes too (a DSM or reconstruction has no floor), where a volume sign does not.
+- up axis: the `local` frame is z up. glTF (.gltf, .glb) is y up by its specification, so it is
+  turned z up ((x, y, z) -> (x, -z, y), as Blender's importer does); other formats are taken as
+  z up unless `up="y"` says otherwise (many OBJ exports are y up). A y-up mesh read as z up
+  would be planned lying on its side.
 - absurd scale: an object larger than `MAX_EXTENT_M` (e.g. millimetres read as metres) or
   smaller than `MIN_EXTENT_M`, or a mesh far from the origin (e.g. raw UTM coordinates, which
   Embree's float32 cannot resolve to better than decimetres), is refused with the fix to apply
@@ -21,7 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +41,11 @@ SizeCheck = Callable[[np.ndarray], None]  # (f,) face areas (m^2) -> raises when
 MAX_EXTENT_M = 2000.0
 MIN_EXTENT_M = 0.5
 MAX_OFFSET_M = 10_000.0
+UP_AXES = ("auto", "z", "y")  # auto: y for glTF (its specification), z for other formats
+Y_UP_SUFFIXES = (".gltf", ".glb")
+# (x, y, z) of a y-up file -> (x, -z, y): a proper rotation (+90 deg about x), so the winding
+# and the outward normals are kept
+Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -51,14 +60,23 @@ class MeshReport:
     components: int
     extent_m: tuple[float, float, float]
     watertight: bool
+    up_axis: str = "z"  # the file's up axis, turned to the local frame's z
 
 
 def load_mesh(
-    path: str | Path, scale: float = 1.0, size_check: SizeCheck | None = None
+    path: str | Path,
+    scale: float = 1.0,
+    size_check: SizeCheck | None = None,
+    up: str = "auto",
 ) -> tuple[trimesh.Trimesh, MeshReport]:
-    """Read, validate and repair a mesh file; `scale` multiplies coordinates (e.g. 0.001 for mm).
+    """Read, validate and repair a mesh file; `scale` multiplies coordinates (e.g. 0.001 for mm),
+    `up` is the file's up axis (`UP_AXES`: "auto" is y for glTF, z otherwise), turned to z.
     `size_check`: see `validate_mesh`."""
     path = Path(path)
+    if up not in UP_AXES:
+        raise ValueError(f"up must be one of {UP_AXES}, got {up!r}")
+    if up == "auto":
+        up = "y" if path.suffix.lower() in Y_UP_SUFFIXES else "z"
     if not path.exists():
         raise MeshError("mesh file not found", path)
     try:
@@ -67,7 +85,10 @@ def load_mesh(
         raise MeshError(f"cannot read mesh ({exc.__class__.__name__}: {exc})", path) from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise MeshError(f"file holds no triangle mesh (got {type(loaded).__name__})", path)
-    return validate_mesh(loaded, path, scale, size_check)
+    if up == "y":
+        loaded.vertices = np.asarray(loaded.vertices, dtype=float) @ Y_UP_TO_Z_UP.T
+    mesh, report = validate_mesh(loaded, path, scale, size_check)
+    return mesh, replace(report, up_axis=up)
 
 
 def validate_mesh(

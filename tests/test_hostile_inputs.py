@@ -175,6 +175,7 @@ CASES = [
     Case("plan-launch-inside", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--launch", "0,0"], "inside the building"),
     Case("plan-endurance-tiny", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--endurance-min", "0.1"], "less than one takeoff"),
     Case("plan-gsd-negative", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--gsd", "-1"], "gsd"),
+    Case("plan-up-unknown", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--up", "x"], "--up.*invalid choice"),
     Case("plan-margin-negative", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--margin", "-1"], "margin"),
     Case("plan-camera-missing", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--camera", str(t / "c.json")], "c.json"),
     Case("plan-camera-bad-json", lambda t: ["plan", str(HOUSE / "mesh.ply"), "-o", str(t / "o"), "--camera", str(t / "c.json")], "invalid JSON", _write("c.json", "{")),

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from scenes import small_building
+from scenes import gabled_house, small_building
 
 from pnd_fly.actions.plan import plan_to_dir
 from pnd_fly.errors import MeshError
@@ -250,6 +250,27 @@ def test_mesh_formats_load_the_same_surface(tmp_path, ext):
     m, report = meshmod.load_mesh(path)
     assert m.area == pytest.approx(small_building().area, rel=1e-6)
     assert report.components_flipped == 0
+
+
+def test_gltf_is_read_y_up_and_other_formats_as_told(tmp_path):
+    z_up = gabled_house()  # 8 x 6 x 6 m, ridge along x
+    y_up = z_up.copy()
+    y_up.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, (1, 0, 0)))
+    y_up.export(tmp_path / "b.glb")
+    y_up.export(tmp_path / "b.obj")
+    want, _ = meshmod.validate_mesh(z_up)
+    for path, up in ((tmp_path / "b.glb", "auto"), (tmp_path / "b.obj", "y")):
+        m, report = meshmod.load_mesh(path, up=up)
+        assert report.up_axis == "y" and report.components_flipped == 0
+        np.testing.assert_allclose(m.bounds, want.bounds, atol=1e-6)
+        nz = m.face_normals[:, 2]
+        assert nz.min() > -0.5 and nz.max() > 0.5  # the roof faces up, no face down (no floor)
+    for path, up in ((tmp_path / "b.obj", "auto"), (tmp_path / "b.glb", "z")):
+        m, report = meshmod.load_mesh(path, up=up)  # as the file says: lying on its side
+        assert report.up_axis == "z"
+        np.testing.assert_allclose(m.extents, y_up.extents, atol=1e-6)
+    with pytest.raises(ValueError, match="up must be one of"):
+        meshmod.load_mesh(tmp_path / "b.obj", up="x")
 
 
 def test_two_buildings_get_two_image_blocks():

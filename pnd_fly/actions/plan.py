@@ -88,16 +88,18 @@ def plan_to_dir(
     launch_latlon: tuple[float, float] | None = None,
     build_path: bool = True,
     progress: Progress | None = None,
+    up: str = "auto",
 ) -> tuple[ViewpointSet, Mission | None]:
-    """Plan `mesh_path` and write DIR/viewpoints.json, DIR/mesh.ply and (with `build_path`)
-    the mission files. Without a georef the example georef is used (and recorded)."""
+    """Plan `mesh_path` (its up axis `up`: see `mesh.load_mesh`) and write DIR/viewpoints.json,
+    DIR/mesh.ply (z up, the local frame) and (with `build_path`) the mission files. Without a
+    georef the example georef is used (and recorded)."""
     params = params or PlanParams()
     out_dir = Path(out_dir)
     timer = StageTimer()
     check_output_dir(out_dir)
     with timer.stage("load"):
         check = plan_size_check(params) if method == "hoppe2012" else None
-        mesh, report = meshmod.load_mesh(mesh_path, params.scale, size_check=check)
+        mesh, report = meshmod.load_mesh(mesh_path, params.scale, size_check=check, up=up)
     if build_path:  # the cheap refusals first, before minutes of planning
         check_path_inputs(
             mesh, params, path_params or PathParams(), georef or EXAMPLE, launch_local_m,

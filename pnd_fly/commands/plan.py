@@ -17,10 +17,13 @@ HELP = "plan viewpoints (Hoppe et al. 2012) and the mission for a building mesh"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from pnd_fly.planner.mesh import UP_AXES
     from pnd_fly.planner.pipeline import METHODS, PlanParams
 
     d = PlanParams()
-    parser.add_argument("mesh", help="building mesh (any format trimesh reads), metres, z up")
+    parser.add_argument(
+        "mesh", help="building mesh (any format trimesh reads), metres, z up (glTF: y up)"
+    )
     parser.add_argument("-o", "--out", required=True, help="output mission directory")
     parser.add_argument(
         "--camera", default="lx3", help="camera JSON file or preset: lx3 (paper), p4rtk, p1-35"
@@ -105,6 +108,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=d.scale,
         help="multiply mesh coordinates (0.001 for millimetres)",
+    )
+    parser.add_argument(
+        "--up",
+        choices=UP_AXES,
+        default="auto",
+        help="the mesh file's up axis (default auto: y for glTF .gltf/.glb, as its "
+        "specification says, z for other formats; many OBJ exports are y up: --up y)",
     )
     parser.add_argument(
         "--candidate-spacing",
@@ -272,6 +282,7 @@ def run(args: argparse.Namespace) -> int:
             launch_latlon=launch_latlon,
             build_path=not args.no_path,
             progress=progress,
+            up=args.up,
         )
     summary = dict(vset.summary)
     if mission is not None:
