@@ -41,6 +41,7 @@ SizeCheck = Callable[[np.ndarray], None]  # (f,) face areas (m^2) -> raises when
 MAX_EXTENT_M = 2000.0
 MIN_EXTENT_M = 0.5
 MAX_OFFSET_M = 10_000.0
+UNITS_HINT_M = 300.0  # a refusal for size names --scale when the object is wider than this
 UP_AXES = ("auto", "z", "y")  # auto: y for glTF (its specification), z for other formats
 Y_UP_SUFFIXES = (".gltf", ".glb")
 # (x, y, z) of a y-up file -> (x, -z, y): a proper rotation (+90 deg about x), so the winding
@@ -122,14 +123,19 @@ def validate_mesh(
     m.update_faces(m.unique_faces())
     duplicates = n_before - len(m.faces)
     m.remove_unreferenced_vertices()
+    extent = np.ptp(m.vertices, axis=0)
     if size_check is not None:
         try:
             size_check(m.area_faces)
         except PndFlyError as exc:
             exc.path = None if path is None else Path(path)
+            if extent.max() > UNITS_HINT_M:  # e.g. a house in centimetres
+                exc.message += (
+                    f" (the object is {extent.max():.0f} m across: if the mesh is not in "
+                    "metres, use --scale, e.g. 0.01 for centimetres)"
+                )
             raise
 
-    extent = np.ptp(m.vertices, axis=0)
     size = float(extent.max())
     if size > MAX_EXTENT_M:
         raise MeshError(

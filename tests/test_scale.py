@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
+from scenes import box_building
 
 from pnd_fly.errors import PlanningError
 from pnd_fly.planner import budget, clustering, jobs, visibility
@@ -359,3 +360,20 @@ def test_bins_from_cosine_thresholds_are_the_bins_of_the_arccos() -> None:
         want[angle > mx + 1e-6] = n_bins
         np.testing.assert_array_equal(_kernel_bins(cos, thresholds), want)
         assert set(np.unique(want)) == set(range(n_bins + 1))
+
+
+def test_a_refusal_for_size_names_the_units_when_the_object_is_huge(tmp_path, monkeypatch) -> None:
+    from pnd_fly.planner.pipeline import plan_size_check
+
+    monkeypatch.setenv("PND_FLY_MEMORY_GB", "14")  # ~150 GB needed
+
+    house = box_building((8.8, 9.8, 7.4))
+    house.apply_scale(100.0)
+    path = tmp_path / "house_cm.ply"
+    house.export(path)  # in centimetres: 980 m across read as metres
+    check = plan_size_check(PlanParams())
+    with pytest.raises(PlanningError, match=r"980 m across.*--scale, e.g. 0.01") as err:
+        meshmod.load_mesh(path, size_check=check)
+    assert str(path) in str(err.value) and err.value.exit_code == 2
+    mesh, _ = meshmod.load_mesh(path, scale=0.01, size_check=check)
+    assert mesh.extents.max() == pytest.approx(9.8)
