@@ -41,6 +41,8 @@ SizeCheck = Callable[[np.ndarray], None]  # (f,) face areas (m^2) -> raises when
 MAX_EXTENT_M = 2000.0
 MIN_EXTENT_M = 0.5
 MAX_OFFSET_M = 10_000.0
+GROUND_LEVEL_M = 0.5  # faces this close to the lowest point and facing up are ground level
+GROUND_LEVEL_WARN_PCT = 25.0  # warn when more of the area than this is ground level
 UNITS_HINT_M = 300.0  # a refusal for size names --scale when the object is wider than this
 UP_AXES = ("auto", "z", "y")  # auto: y for glTF (its specification), z for other formats
 Y_UP_SUFFIXES = (".gltf", ".glb")
@@ -61,6 +63,7 @@ class MeshReport:
     components: int
     extent_m: tuple[float, float, float]
     watertight: bool
+    ground_level_pct: float = 0.0  # % of the area flat at the lowest level (terrain?)
     up_axis: str = "z"  # the file's up axis, turned to the local frame's z
 
 
@@ -177,8 +180,26 @@ def validate_mesh(
         components=components,
         extent_m=(float(extent[0]), float(extent[1]), float(extent[2])),
         watertight=bool(m.is_watertight),
+        ground_level_pct=_ground_level_pct(m),
     )
+    if report.ground_level_pct > GROUND_LEVEL_WARN_PCT:
+        log.warning(
+            "%s: %.0f %% of the mesh's area is flat ground at its lowest level (terrain of a DSM "
+            "or a reconstruction?): it is planned as part of the object; crop the mesh to the "
+            "building to plan the building alone",
+            path or "mesh",
+            report.ground_level_pct,
+        )
     return m, report
+
+
+def _ground_level_pct(mesh: trimesh.Trimesh) -> float:
+    """% of the mesh's area in faces facing up (within ~18 deg) with every vertex within
+    `GROUND_LEVEL_M` of the lowest point: the terrain around a building, which a mesh of the
+    building alone (no floor) does not have."""
+    low = mesh.vertices[:, 2].min() + GROUND_LEVEL_M
+    flat = (mesh.face_normals[:, 2] > 0.95) & (mesh.triangles[:, :, 2].max(axis=1) <= low)
+    return round(100.0 * float(mesh.area_faces[flat].sum()) / max(float(mesh.area), 1e-12), 2)
 
 
 def _orient_outwards(mesh: trimesh.Trimesh) -> tuple[int, int]:

@@ -273,6 +273,19 @@ def test_gltf_is_read_y_up_and_other_formats_as_told(tmp_path):
         meshmod.load_mesh(tmp_path / "b.obj", up="x")
 
 
+def test_terrain_around_the_building_is_reported(caplog):
+    house = gabled_house()
+    terrain = trimesh.Trimesh(
+        [(-20, -20, 0), (28, -20, 0), (28, 26, 0), (-20, 26, 0)], [(0, 1, 2), (0, 2, 3)]
+    )  # a DSM's ground around the house, facing up
+    _, alone = meshmod.validate_mesh(house)
+    assert alone.ground_level_pct == 0.0
+    with caplog.at_level("WARNING"):
+        _, report = meshmod.validate_mesh(trimesh.util.concatenate([house, terrain]), "dsm.ply")
+    assert report.ground_level_pct > 80
+    assert "dsm.ply" in caplog.text and "crop the mesh to the building" in caplog.text
+
+
 def test_two_buildings_get_two_image_blocks():
     a = small_building()
     b = small_building()
