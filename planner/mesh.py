@@ -138,26 +138,7 @@ def validate_mesh(
                     "metres, use --scale, e.g. 0.01 for centimetres)"
                 )
             raise
-
-    size = float(extent.max())
-    if size > MAX_EXTENT_M:
-        raise MeshError(
-            f"object is {size:.0f} m across: not a building in metres "
-            f"(millimetres? use --scale 0.001)",
-            path,
-        )
-    if size < MIN_EXTENT_M:
-        raise MeshError(
-            f"object is only {size:.3g} m across (kilometres or another unit? use --scale)", path
-        )
-    centre = (m.vertices.min(axis=0) + m.vertices.max(axis=0)) / 2
-    if np.linalg.norm(centre[:2]) > MAX_OFFSET_M or abs(m.vertices[:, 2].min()) > MAX_OFFSET_M:
-        raise MeshError(
-            f"mesh lies {np.linalg.norm(centre[:2]) / 1000:.0f} km from the origin (georeferenced "
-            "coordinates?): translate it near the origin and put the offset in a georef file "
-            "(similarity transform)",
-            path,
-        )
+    _check_extent(m, path)
 
     winding_fixed = not m.is_winding_consistent
     if winding_fixed:
@@ -191,6 +172,29 @@ def validate_mesh(
             report.ground_level_pct,
         )
     return m, report
+
+
+def _check_extent(m: trimesh.Trimesh, path: str | Path | None) -> None:
+    """Refuse an absurd scale or a mesh far from the origin (module docstring)."""
+    size = float(np.ptp(m.vertices, axis=0).max())
+    if size > MAX_EXTENT_M:
+        raise MeshError(
+            f"object is {size:.0f} m across: not a building in metres "
+            f"(millimetres? use --scale 0.001)",
+            path,
+        )
+    if size < MIN_EXTENT_M:
+        raise MeshError(
+            f"object is only {size:.3g} m across (kilometres or another unit? use --scale)", path
+        )
+    centre = (m.vertices.min(axis=0) + m.vertices.max(axis=0)) / 2
+    if np.linalg.norm(centre[:2]) > MAX_OFFSET_M or abs(m.vertices[:, 2].min()) > MAX_OFFSET_M:
+        raise MeshError(
+            f"mesh lies {np.linalg.norm(centre[:2]) / 1000:.0f} km from the origin (georeferenced "
+            "coordinates?): translate it near the origin and put the offset in a georef file "
+            "(similarity transform)",
+            path,
+        )
 
 
 def _ground_level_pct(mesh: trimesh.Trimesh) -> float:
