@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -130,6 +130,8 @@ class Histograms:
     bins_mask: np.ndarray  # (n_tris,) bit b set when bin b of T_H is non-empty
     cam_hist_count: np.ndarray  # (n_cams,) pairs of each camera in some T_H (its support)
     cells_seen: np.ndarray  # (n_cams,) distinct overlap-grid cells each camera's centres occupy
+    # room for one copy of `key` (the selection's `_OpenPairs`), faulted in in the background
+    key_room: memory.Prefaulted | None = field(default=None, compare=False, repr=False)
 
     def __len__(self) -> int:
         return len(self.key)
@@ -222,10 +224,11 @@ class Histograms:
         np.cumsum(reduced.slot_count, out=slot_ptr[1:])
         fill = slot_ptr[:-1].copy()
         bits = cell_bits(reduced.grid)
-        # written at random (the scatter): numpy's huge pages, faulted in as written (in small
-        # pages the scatter was 2 s faster, but grid16's selection, reading it and the camera
-        # index, 1.5-3 s slower; populated first, clustering 1-3 s slower; bench_planner.md)
-        key = np.empty(n_pairs, dtype=key_dtype(n_cams, reduced.grid))
+        # written at random (the scatter), in small pages faulted in as written: in numpy's
+        # huge pages grid16's 0.8 GB of fresh memory cost 2.3-2.9 s of system time here
+        # (0.4 in small pages), populated first the scatter was slower (bench_planner.md)
+        key = memory.empty(n_pairs, key_dtype(n_cams, reduced.grid), fault_in=False)
+        room = memory.Prefaulted(n_pairs, key.dtype)  # while the scatter runs
         cells_seen = np.zeros(n_cams, dtype=np.int64)
         cam_order = reduced.slot
         _scatter_pairs(reduced.cam_count, cam_order, reduced.cell, fill, key, bits, cells_seen)
@@ -252,6 +255,7 @@ class Histograms:
             bins_mask=bins_mask,
             cam_hist_count=reduced.cam_hist_count,
             cells_seen=cells_seen,
+            key_room=room,
         )
 
     def slot_of(self, pair_idx: np.ndarray) -> np.ndarray:

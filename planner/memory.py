@@ -23,6 +23,7 @@ import ctypes
 import functools
 import mmap
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -74,6 +75,36 @@ def empty(n: int, dtype: type[np.generic] | np.dtype, fault_in: bool = True) -> 
     with _huge_page_advice(False):
         a = np.empty(n, dtype=dtype)
     return populate(a) if fault_in else a
+
+
+class Prefaulted:
+    """np.empty(n, dtype) in small pages whose pages a background thread faults in
+    (`populate`, in steps of `STEP_BYTES`: the address space is not held for long), for an
+    array needed later while the process computes on one core (the other core pays the page
+    faults: grid16's selection copy of the pair keys, 0.8 GB, faulted in during the
+    clustering's counting sort). `take` waits for the thread and hands the array out once."""
+
+    STEP_BYTES = 1 << 26
+
+    def __init__(self, n: int, dtype: type[np.generic] | np.dtype) -> None:
+        self._a: np.ndarray | None = empty(n, dtype, fault_in=False)
+        self._thread = threading.Thread(target=self._fault_in, args=(self._a,), daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def _fault_in(cls, a: np.ndarray) -> None:
+        step = max(cls.STEP_BYTES // a.itemsize, 1)
+        for start in range(0, a.size, step):  # ctypes releases the GIL in each call
+            populate(a, start, start + step)
+
+    def take(self, n: int, dtype: type[np.generic] | np.dtype) -> np.ndarray:
+        """The array, faulted in, if it is (n,) `dtype` and not yet taken; else a new one
+        (`empty`). Its values are not defined."""
+        self._thread.join()
+        a, self._a = self._a, None
+        if a is None or a.shape != (n,) or a.dtype != np.dtype(dtype):
+            return empty(n, dtype)
+        return a
 
 
 def resized(a: np.ndarray, n: int) -> np.ndarray:

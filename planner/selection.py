@@ -104,7 +104,12 @@ class _OpenPairs:
         self.end = h.tri_ptr[1:].copy()
         self.n_cams = h.n_cams
         self.shift = h.cell_bits
-        self.key = memory.empty(len(h.key), h.key.dtype)  # pages faulted in at once
+        room = h.key_room
+        self.key = (
+            room.take(len(h.key), h.key.dtype)
+            if room is not None
+            else memory.empty(len(h.key), h.key.dtype)
+        )
         np.copyto(self.key, h.key)
         # (n_cams, 2 * words) uint64 bit scratch of `_shared_cells`, all 0 between reads
         self.seen = np.zeros((h.n_cams, 2 * max(1, (1 << h.cell_bits) // 64)), dtype=np.uint64)
