@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +61,7 @@ GROUND_CELL_M = 2.0
 MAX_ANGLE_DEG = 80.0  # surface seen more obliquely than this from a view gives no features
 MAX_DEPTH_FACTOR = 4.0  # surface farther than this many viewing distances is ignored
 REGISTER_SHARE = 0.04  # share of an image matched with triangulated surface to register it
+_SCENE_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -190,9 +193,8 @@ def surface_pairs(
 
 @dataclass(frozen=True)
 class Links:
-    """The (view, surface triangle) observations of a set of views and the pairs of them SIFT
-    is predicted to match: two views' observations of one triangle at a transition tilt of at
-    most the limit (`links`)."""
+    """The (view, surface triangle) observations of a set of views and the pairs of them SIFT is
+    predicted to match: two views' observations of one triangle at a tilt <= the limit (`links`)."""
 
     cam: np.ndarray  # (p,) the view of each observation
     px: np.ndarray  # (p,) its pixel area in that view's image
@@ -480,24 +482,26 @@ def join(
     buildings: list[np.ndarray] | None = None,
 ) -> Joined:
     """The orbit views that join the predicted match graph of the plan's views at `positions`
-    (n, 3), `R_world_from_cam` (n, 3, 3), building by building: the connected components of
-    `mesh` closer than the viewing distance are one building (`buildings`: their face indices;
-    None: `jobs.independent_groups` at that distance), each
-    view belongs to the building it looks at (`building_of_views`), and each building's views
-    are joined with the orbit of that building alone (`join_building`; `orbit` = (gsd, margin,
-    min height, front overlap)), clear of the margin of the others. Parts are counted per
-    building and summed (as independent jobs are). `caster`: the whole `mesh` (occlusion)."""
+    (n, 3), `R_world_from_cam` (n, 3, 3), building by building (on all CPUs): the connected
+    components of `mesh` closer than the viewing distance are one building (`buildings`: their
+    face indices; None: `jobs.independent_groups` at that distance), each view belongs to the
+    building it looks at (`building_of_views`), and each building's views are joined with the
+    orbit of that building alone (`join_building`; `orbit` = (gsd, margin, min height, front
+    overlap)), clear of the margin of the others. Parts are counted per building and summed
+    (as independent jobs are). `caster`: the whole `mesh` (occlusion)."""
     distance_m = camera.distance_for_gsd(orbit[0])
     groups = jobs.independent_groups(mesh, distance_m) if buildings is None else buildings
     if len(groups) == 1:
         return join_building(mesh, caster, camera, positions, R_world_from_cam, ground_z_m, orbit)
     of = building_of_views(mesh, caster, groups, positions, R_world_from_cam, distance_m)
-    each = []
-    for g, faces in enumerate(groups):
-        if (mine := of == g).any():
-            building = jobs.submesh(mesh, faces)
-            pose = (positions[mine], R_world_from_cam[mine])
-            each.append(join_building(building, caster, camera, *pose, ground_z_m, orbit, mesh))
+    work = [(jobs.submesh(mesh, f), of == g) for g, f in enumerate(groups) if (of == g).any()]
+
+    def one(job: tuple[trimesh.Trimesh, np.ndarray]) -> Joined:
+        pose = (positions[job[1]], R_world_from_cam[job[1]])
+        return join_building(job[0], caster, camera, *pose, ground_z_m, orbit, mesh)
+
+    with ThreadPoolExecutor(visibility.default_workers()) as pool:
+        each = list(pool.map(one, work))
     if not each:
         return Joined.none(0, 0)
     return Joined(
@@ -596,7 +600,8 @@ def orbit_pool(
     pos, R = layout.positions_local_m, layout.R_world_from_cam
     if scene is None:
         return pos, R
-    clear = trimesh.proximity.closest_point(scene, pos)[1] >= margin_m
+    with _SCENE_LOCK:  # `join`'s threads share the scene (its lazily built trees)
+        clear = trimesh.proximity.closest_point(scene, pos)[1] >= margin_m
     return pos[clear], R[clear]
 
 
