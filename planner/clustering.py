@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numba
@@ -222,7 +223,6 @@ class Histograms:
         )
         slot_ptr = np.zeros(len(reduced.slot_count) + 1, dtype=np.int64)
         np.cumsum(reduced.slot_count, out=slot_ptr[1:])
-        fill = slot_ptr[:-1].copy()
         bits = cell_bits(reduced.grid)
         # written at random (the scatter), in small pages faulted in as written: in numpy's
         # huge pages grid16's 0.8 GB of fresh memory cost 2.3-2.9 s of system time here
@@ -231,9 +231,25 @@ class Histograms:
         room = memory.Prefaulted(n_pairs, key.dtype)  # while the scatter runs
         cells_seen = np.zeros(n_cams, dtype=np.int64)
         cam_order = reduced.slot
-        _scatter_pairs(reduced.cam_count, cam_order, reduced.cell, fill, key, bits, cells_seen)
+        # two threads (numba releases the GIL): the cameras before m fill each slot from its
+        # start, those from m on from its end (last camera first): the same destinations
+        per_cam = reduced.cam_count
+        m = int(np.searchsorted(np.cumsum(per_cam), n_pairs // 2))
+        qm = int(per_cam[:m].sum())
+        up, down = slot_ptr[:-1].copy(), slot_ptr[1:].copy()
+        parts = (
+            (per_cam[:m], cam_order[:qm], reduced.cell[:qm], up, cells_seen[:m], 0, False),
+            (per_cam[m:], cam_order[qm:], reduced.cell[qm:], down, cells_seen[m:], m, True),
+        )
+
+        def scatter(part: tuple) -> None:
+            per, slots, cells, fill, seen, cam0, from_end = part
+            _scatter_pairs(per, slots, cells, fill, key, bits, seen, cam0, from_end)
+
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(scatter, parts))
         reduced.slot = reduced.cell = np.zeros(0, dtype=cam_order.dtype)  # the cells freed
-        if not np.array_equal(fill, slot_ptr[1:]):  # a camera listed a triangle twice
+        if not np.array_equal(up, down):  # a camera listed a triangle twice
             raise ValueError("duplicate camera-triangle pairs in the visibility chunks")
         cam_ptr = np.zeros(n_cams + 1, dtype=np.int64)
         np.cumsum(reduced.cam_count, out=cam_ptr[1:])
@@ -298,28 +314,35 @@ def _scatter_pairs(
     key: np.ndarray,
     bits: int,
     cells_seen: np.ndarray,
+    cam0: int,
+    down: bool,
 ) -> None:
-    """`Histograms.from_reduced`'s pass over the reduced pairs (camera j has per_cam[j] of
-    them, their `slot` and `cell` camera-major): each pair's destination in slot order is the
-    next free position `fill` of its slot (a counting sort, stable: camera order within a
-    slot), where its key camera << bits | cell goes, and overwrites its slot (`slot` becomes
-    the camera index: the destinations in camera order); each camera's distinct cells go to
-    `cells_seen`. A camera's reads of `fill` all precede its writes, so a triangle listed
-    twice by one camera leaves `fill` short of the slot ends (the caller's check), as numpy's
-    gather then scatter did. Compiled: one pass, no temporaries per camera (numpy's gathers
-    per camera cost grid16 1.2 s of Python calls)."""
+    """`Histograms.from_reduced`'s pass over the reduced pairs of cameras cam0 + j (camera
+    cam0 + j has per_cam[j] of them, their `slot` and `cell` camera-major): each pair's
+    destination in slot order is the next free position `fill` of its slot (a counting sort,
+    stable: camera order within a slot), where its key camera << bits | cell goes, and
+    overwrites its slot (`slot` becomes the camera index: the destinations in camera order);
+    each camera's distinct cells go to `cells_seen` (per_cam's cameras). `down`: `fill` holds
+    the slots' ends and each slot fills from its end, the cameras last to first (the same
+    positions as from the front). A camera's reads of `fill` all precede its writes, so a
+    triangle listed twice by one camera leaves `fill` short of where the other side's ends
+    (the caller's check), as numpy's gather then scatter did. Compiled: one pass, no
+    temporaries per camera (numpy's gathers per camera cost grid16 1.2 s of Python calls)."""
     seen = np.zeros(1 << bits, dtype=np.bool_)
     dest = np.empty(max(np.int64(per_cam.max()) if len(per_cam) else 0, 1), dtype=np.int64)
-    q0 = 0
-    for j in range(len(per_cam)):
+    q0 = np.int64(len(slot)) if down else np.int64(0)
+    for jj in range(len(per_cam)):
+        j = len(per_cam) - 1 - jj if down else jj
         n = per_cam[j]
-        cam_key = np.int64(j) << bits
+        if down:
+            q0 -= n
+        cam_key = np.int64(cam0 + j) << bits
         for i in range(n):
-            dest[i] = fill[slot[q0 + i]]
+            dest[i] = fill[slot[q0 + i]] - (1 if down else 0)
         distinct = 0
         for i in range(n):
             q, d = q0 + i, dest[i]
-            fill[slot[q]] = d + 1
+            fill[slot[q]] = d + (0 if down else 1)
             slot[q] = d
             cl = np.int64(cell[q])
             key[d] = cam_key | cl
@@ -329,7 +352,8 @@ def _scatter_pairs(
         for i in range(n):
             seen[np.int64(cell[q0 + i])] = False
         cells_seen[j] = distinct
-        q0 += n
+        if not down:
+            q0 += n
 
 
 def cell_dtype(grid: tuple[int, int]) -> type[np.unsignedinteger] | type[np.signedinteger]:

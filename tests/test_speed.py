@@ -128,6 +128,20 @@ def _reduced(rng: np.random.Generator, n_cams: int, n_tris: int, grid):
     return reduced, cam, slot, cell
 
 
+@pytest.mark.parametrize("at", [0.2, 0.8])  # in the cameras filling from the start, the end
+def test_the_counting_sort_refuses_a_triangle_listed_twice_by_a_camera(at) -> None:
+    rng = np.random.default_rng(22)
+    reduced, cam, _, _ = _reduced(rng, 300, 120, (16, 12))
+    two = np.flatnonzero(reduced.cam_count >= 2)
+    c = int(two[np.searchsorted(two, cam[int(at * len(cam))])])
+    q = int(reduced.cam_count[:c].sum())  # camera c's first two pairs: the same slot
+    reduced.slot_count[reduced.slot[q + 1]] -= 1
+    reduced.slot[q + 1] = reduced.slot[q]
+    reduced.slot_count[reduced.slot[q]] += 1
+    with pytest.raises(ValueError, match="duplicate"):
+        clustering.Histograms.from_reduced(reduced, np.zeros((120, 3)), np.zeros((300, 3)))
+
+
 @pytest.mark.parametrize("grid", [(16, 12), (20, 15)])  # uint8 cells, 8-bit keys; int16, 9-bit
 def test_the_counting_sort_equals_a_stable_argsort(grid) -> None:
     rng = np.random.default_rng(21)
