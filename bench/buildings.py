@@ -137,12 +137,34 @@ def stepped() -> trimesh.Trimesh:
     return _solid([_box((0, 0, 0), (20, 20, 6)), _box((3, 8, 6), (13, 18, 14))])
 
 
-# Buildings outside the suite, on which registration failures were found and fixed (issue 12,
-# README "Joined image network"); built on demand, not part of the suite's tables.
+
+def silo() -> trimesh.Trimesh:
+    """A 9 m wide, 24 m tall cylinder (48 segments) with a conical roof to 28 m, beside a
+    6 x 5 x 5 m shed: curved walls, every face seen from a wide arc."""
+    cyl = trimesh.creation.cylinder(radius=4.5, height=24.0, sections=48)
+    cyl.apply_translation((0, 0, 12.0))
+    cone = trimesh.creation.cone(radius=4.8, height=4.0, sections=48)
+    cone.apply_translation((0, 0, 24.0))
+    return _solid([cyl, cone, _box((4.0, -2.5, 0), (10.0, 2.5, 5.0))])
+
+
+def church() -> trimesh.Trimesh:
+    """A 20 x 9 m nave (walls 8 m, gable to 13 m) with a 5 x 5 m tower to 22 m and an
+    octagonal spire to 32 m at its west end: a tall thin part on a low wide building."""
+    spire = trimesh.creation.cone(radius=3.2, height=10.0, sections=8)
+    spire.apply_translation((-2.5, 4.5, 22.0))
+    nave, roof = _box((0, 0, 0), (20, 9, 8)), _gable("x", 0, 20, 0, 9, 8, 13)
+    return _solid([nave, roof, _box((-5, 2, 0), (0, 7, 22)), spire])
+
+# Buildings outside the suite, built on demand, not part of the suite's tables: box24,
+# warehouse and stepped, on which registration failures were found and fixed (issue 12, README
+# "Joined image network"); silo and church, checks of the default on shapes it was not tuned on.
 OUTSIDE: dict[str, Callable[[], trimesh.Trimesh]] = {
     "box24": box24,
     "warehouse": warehouse,
     "stepped": stepped,
+    "silo": silo,
+    "church": church,
 }
 
 
