@@ -137,7 +137,6 @@ def stepped() -> trimesh.Trimesh:
     return _solid([_box((0, 0, 0), (20, 20, 6)), _box((3, 8, 6), (13, 18, 14))])
 
 
-
 def silo() -> trimesh.Trimesh:
     """A 9 m wide, 24 m tall cylinder (48 segments) with a conical roof to 28 m, beside a
     6 x 5 x 5 m shed: curved walls, every face seen from a wide arc."""
@@ -155,6 +154,7 @@ def church() -> trimesh.Trimesh:
     spire.apply_translation((-2.5, 4.5, 22.0))
     nave, roof = _box((0, 0, 0), (20, 9, 8)), _gable("x", 0, 20, 0, 9, 8, 13)
     return _solid([nave, roof, _box((-5, 2, 0), (0, 7, 22)), spire])
+
 
 # Buildings outside the suite, built on demand, not part of the suite's tables: box24,
 # warehouse and stepped, on which registration failures were found and fixed (issue 12, README
