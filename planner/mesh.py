@@ -127,6 +127,7 @@ def validate_mesh(
     duplicates = n_before - len(m.faces)
     m.remove_unreferenced_vertices()
     extent = np.ptp(m.vertices, axis=0)
+    _check_extent(m, path)
     if size_check is not None:
         try:
             size_check(m.area_faces)
@@ -138,7 +139,6 @@ def validate_mesh(
                     "metres, use --scale, e.g. 0.01 for centimetres)"
                 )
             raise
-    _check_extent(m, path)
 
     winding_fixed = not m.is_winding_consistent
     if winding_fixed:
@@ -180,7 +180,7 @@ def _check_extent(m: trimesh.Trimesh, path: str | Path | None) -> None:
     if size > MAX_EXTENT_M:
         raise MeshError(
             f"object is {size:.0f} m across: not a building in metres "
-            f"(millimetres? use --scale 0.001)",
+            f"(millimetres or centimetres? use --scale 0.001 or 0.01)",
             path,
         )
     if size < MIN_EXTENT_M:
