@@ -127,7 +127,7 @@ def validate_mesh(
     duplicates = n_before - len(m.faces)
     m.remove_unreferenced_vertices()
     extent = np.ptp(m.vertices, axis=0)
-    _check_extent(m, path)
+    _check_extent(m, extent, path)
     if size_check is not None:
         try:
             size_check(m.area_faces)
@@ -174,9 +174,10 @@ def validate_mesh(
     return m, report
 
 
-def _check_extent(m: trimesh.Trimesh, path: str | Path | None) -> None:
-    """Refuse an absurd scale or a mesh far from the origin (module docstring)."""
-    size = float(np.ptp(m.vertices, axis=0).max())
+def _check_extent(m: trimesh.Trimesh, extent: np.ndarray, path: str | Path | None) -> None:
+    """Refuse an absurd scale (`extent`: (3,) the mesh's extent, m) or a mesh far from the
+    origin (module docstring)."""
+    size = float(extent.max())
     if size > MAX_EXTENT_M:
         raise MeshError(
             f"object is {size:.0f} m across: not a building in metres "
