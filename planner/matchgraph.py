@@ -51,6 +51,7 @@ from pnd_fly.errors import InputError, PlanningError
 from pnd_fly.planner import jobs, visibility
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.orbit import plan_orbit_layout
+from pnd_fly.planner.orientation import new_poses
 from pnd_fly.planner.raycast import RayCaster
 
 MAX_TILT = 1.5  # transition tilt SIFT is trusted to survive
@@ -81,8 +82,7 @@ class Surface:
         v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, edge_m)
         gv, gf = np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         if ground_z_m is not None:
-            lo = mesh.bounds[0, :2] - GROUND_EXTENT_M
-            hi = mesh.bounds[1, :2] + GROUND_EXTENT_M
+            lo, hi = mesh.bounds[0, :2] - GROUND_EXTENT_M, mesh.bounds[1, :2] + GROUND_EXTENT_M
             n = np.maximum(np.ceil((hi - lo) / GROUND_CELL_M).astype(int), 1)
             gx, gy = np.meshgrid(
                 np.linspace(lo[0], hi[0], n[0] + 1), np.linspace(lo[1], hi[1], n[1] + 1)
@@ -562,7 +562,8 @@ def join_building(
     alone = int(registered(found, shares, np.ones(n, dtype=bool), image_px).registered.sum())
     if n_before <= 1 and alone == n:
         return Joined.none(n_before, alone)
-    pool_pos, pool_R = orbit_pool(mesh, camera, orbit, scene)
+    taken = (positions, R_world_from_cam)  # the pool's views that repeat none of the plan's
+    pool_pos, pool_R = new_poses(orbit_pool(mesh, camera, orbit, scene), taken)
     if len(pool_pos) == 0:  # no orbit around this mesh (a flat footprint): as is
         return Joined.none(n_before, alone)
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)
@@ -570,10 +571,8 @@ def join_building(
     R = np.concatenate([R_world_from_cam, pool_R])
     found = links(both, surface, R, camera)
     shares = shares_of(found.image_areas(len(R)), camera)
-    is_plan = np.arange(len(R)) < n
-    net, reg_after = reinforce(
-        found, shares, n, is_plan | np.isin(np.arange(len(R)), bridge(shares, n)), image_px
-    )
+    start = (np.arange(len(R)) < n) | np.isin(np.arange(len(R)), bridge(shares, n))
+    net, reg_after = reinforce(found, shares, n, start, image_px)
     add = np.flatnonzero(net[n:]) + n
     return Joined(
         pool_pos[add - n], pool_R[add - n], n_before, n_parts(shares, net), alone, reg_after

@@ -73,3 +73,23 @@ def pitch_for_near_ground(
     far = (top > 0) & (h > 0) & (reach > max_ground_m)
     need = -(np.arctan2(h, max_ground_m) + top_half_fov_rad)
     return np.where(far, np.minimum(np.maximum(need, min_pitch_rad), pitch), pitch)
+
+
+SAME_POSE_M = 0.5  # two views closer than this ...
+SAME_POSE_RAD = np.radians(10.0)  # ... whose optical axes are closer than this are one view
+
+
+def new_poses(
+    poses: tuple[np.ndarray, np.ndarray], taken: tuple[np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The `poses` (positions (k, 3) m, R_world_from_cam (k, 3, 3)) that repeat none of `taken`
+    (the same): an orbit pool's station can coincide with a plan view (the skeleton is an orbit
+    too), and a second image from one pose adds no baseline (a join view on the courtyard was
+    one, a track fill view on the tall building two)."""
+    (pos, R), (taken_pos, taken_R) = poses, taken
+    if len(pos) == 0 or len(taken_pos) == 0:
+        return pos, R
+    near = np.linalg.norm(pos[:, None, :] - taken_pos[None, :, :], axis=2) < SAME_POSE_M
+    same = near & (np.einsum("ki,ti->kt", R[:, :, 2], taken_R[:, :, 2]) > np.cos(SAME_POSE_RAD))
+    new = ~same.any(axis=1)
+    return pos[new], R[new]

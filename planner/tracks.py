@@ -37,6 +37,7 @@ import trimesh
 
 from pnd_fly.planner import matchgraph
 from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.orientation import new_poses
 from pnd_fly.planner.raycast import RayCaster
 
 EDGE_M = 0.5  # surface samples: a 1 m parapet needs more than one
@@ -167,7 +168,7 @@ def fill_network(
     """The views (positions, R_world_from_cam) `fill` adds to `views` from the orbits of the
     `buildings` (`matchgraph.orbit_pools` at `orbit` = (gsd, margin, min height, front
     overlap)), and its summary figures."""
-    pool = matchgraph.orbit_pools(mesh, camera, orbit, buildings)
+    pool = new_poses(matchgraph.orbit_pools(mesh, camera, orbit, buildings), views)
     d = camera.distance_for_gsd(orbit[0])
     got = fill(mesh, caster, camera, views, pool, d, n)
     return (pool[0][got.added], pool[1][got.added]), {

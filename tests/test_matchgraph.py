@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -13,7 +15,7 @@ from scenes import box_building
 from pnd_fly.planner import jobs
 from pnd_fly.planner import matchgraph as mg
 from pnd_fly.planner.camera import load_camera
-from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch
+from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, new_poses
 from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
 from pnd_fly.planner.raycast import RayCaster
 
@@ -217,3 +219,31 @@ def test_cli_joins_by_default_and_no_join_turns_it_off():
     assert params_from_args(parse_args(["plan", "m.ply", "-o", "o"])).join_parts
     off = params_from_args(parse_args(["plan", "m.ply", "-o", "o", "--no-join"]))
     assert not off.join_parts
+
+
+def test_new_poses_drops_only_a_repeat_of_a_taken_pose():
+    pos, R = _views([0.0, 0.0, 90.0], 27.5, 7.5)
+    pos[1, 1] += 5.0
+    taken = (pos[:1] + np.array([0.2, 0.0, 0.1]), R[:1])  # 0.22 m from view 0, same axis
+    kept, kept_R = new_poses((pos, R), taken)
+    assert np.allclose(kept, pos[1:]) and np.allclose(kept_R, R[1:])
+    turned = R_world_from_cam_from_yaw_pitch(np.array([math.radians(30.0)]), np.zeros(1))
+    assert len(new_poses((pos, R), (pos[:1], turned))[0]) == 3  # same place, other axis
+    assert (
+        len(new_poses((pos, R), (pos[:1] + np.array([1.0, 0.0, 0.0]), R[:1]))[0]) == 3
+    )  # 1 m away
+    assert len(new_poses((pos, R), (np.zeros((0, 3)), np.zeros((0, 3, 3))))[0]) == 3
+
+
+def test_no_default_plan_repeats_a_pose_of_its_own():
+    # the courtyard's skeleton and join pool are orbits of one building: a ring station of
+    # both once came back as a joining view, a second image from one pose (no baseline)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from buildings import BUILDINGS
+
+    vps, summary = plan_viewpoints(BUILDINGS["courtyard"](), CAM, PlanParams())
+    assert summary["joining_views"] >= 1
+    pos = np.array([v.position_local_m for v in vps])
+    R = np.array([v.R_world_from_cam for v in vps])
+    for k in range(1, len(pos)):
+        assert len(new_poses((pos[k:], R[k:]), (pos[:k], R[:k]))[0]) == len(pos) - k
