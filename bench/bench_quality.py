@@ -48,6 +48,15 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "target-0.99": {"target": 0.99},
     "target-0.995": {"target": 0.995},
     "target-1": {"target": 1.0},
+    # the paper's selection with a higher target: the 89-image orbit's completeness in fewer
+    "no-skeleton-target-0.995": {"skeleton_overlap": None, "target": 0.995},
+    "no-skeleton-target-1": {"skeleton_overlap": None, "target": 1.0},
+    "no-skeleton-target-1-views-62": {"skeleton_overlap": None, "target": 1.0, "views": 62},
+    "no-skeleton-match-angle-30-views-62": {
+        "skeleton_overlap": None,
+        "match_angle_deg": 30.0,
+        "views": 62,
+    },
     "views-62": {"views": 62},  # at most 0.7x the 89-image orbit's count
     "target-1-views-62": {"target": 1.0, "views": 62},  # 0.7x the 89-image orbit, filled
     "skeleton-0.5-target-1-views-62": {"skeleton_overlap": 0.5, "target": 1.0, "views": 62},
