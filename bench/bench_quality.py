@@ -248,7 +248,11 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "The default plan also adds the orbit views that join its predicted match graph's parts "
         "(joined network, README): `no-join` rows are without them; on `block`, the tower and "
         "`pair` (the buildings where it adds views) the other variant rows were measured before "
-        "it, without them.",
+        "it, without them. "
+        "On buildings taller than they are wide the default plan flies its roof views closer "
+        "(near roof, README): on `tall` the rows but the plan and "
+        "`no-skeleton-match-angle-30-views-62` were measured before it (on the tower it moves "
+        "one view).",
         "",
     ]
     for f in sorted(work.glob("*.json")):

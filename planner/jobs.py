@@ -126,6 +126,7 @@ _SUMMED = (
     "segments_tested",
     "rays_cast",
     "pitched_down_for_near_ground",
+    "moved_closer_for_near_roof",
     "match_graph_parts",
     "joining_views",
     "match_graph_parts_joined",

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
-import math
 import resource
 import time
 from collections.abc import Callable, Iterator
@@ -25,15 +24,20 @@ import numpy as np
 import trimesh
 
 from pnd_fly.errors import InputError, PlanningError
-from pnd_fly.planner import budget, clustering, cones, jobs, matchgraph, selection, visibility
+from pnd_fly.planner import (
+    budget,
+    clustering,
+    cones,
+    ground,
+    jobs,
+    matchgraph,
+    selection,
+    visibility,
+)
 from pnd_fly.planner import candidates as cand
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera
 from pnd_fly.planner.orbit import plan_orbit_layout
-from pnd_fly.planner.orientation import (
-    R_world_from_cam_from_yaw_pitch,
-    pitch_for_near_ground,
-)
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.tracks import POOL_OVERLAP, fill_network
 from pnd_fly.planner.viewpoints import Viewpoint, viewpoints_from_poses
@@ -88,8 +92,12 @@ class PlanParams:
     # near ground (departure, README): a selected view whose image's top edge would meet the
     # ground farther than this (m, horizontal) is pitched down until it meets it there (the far
     # ground, seen from few directions, is the least accurate part of the model); only on a
-    # building no taller than it is wide (`_turns_near_ground`); None: the candidates' pitch
+    # building no taller than it is wide (`ground.is_tall`); None: the candidates' pitch
     far_ground_m: float | None = 25.0
+    # near roof (departure, README): on a taller building, a selected view looking down at it
+    # with the ground more than twice as far is moved along its axis to this fraction of its
+    # distance to the surface (`ground.near_roof`); None: where it was placed
+    near_roof: float | None = 0.5
     # joined network (departure, README): where the predicted match graph of the selected views
     # (`planner.matchgraph`) has several parts, add the fewest orbit views that join them
     join_parts: bool = True
@@ -132,6 +140,7 @@ class PlanParams:
                 "match angle must be in (0, 180) deg",
             ),
             (self.far_ground_m is None or self.far_ground_m > 0, "far ground must be > 0 m"),
+            (self.near_roof is None or 0 < self.near_roof <= 1, "near roof must be in (0, 1]"),
             (self.fill_views >= 0, "fill views must be >= 0"),
             (
                 self.views is None or self.fill_views < self.views,
@@ -502,43 +511,6 @@ def _select(
     )
 
 
-# near ground turns no view below this pitch (deg): a roof view pitched nearer to nadir no
-# longer sees the walls it is joined through (measured, README: `eaves` with its roof views
-# turned to -73..-78 deg registered 39 of 39, with a 20 m bound, to -79..-86 deg, 34 of 39; the
-# tower's, to -83..-86, were lost); -75 keeps most of the gain (`eaves` 98.2 % of points < 5 cm,
-# 98.4 without the floor, 96.3 without the turn)
-NEAR_GROUND_MIN_PITCH_DEG = -75.0
-
-
-def _turns_near_ground(mesh: trimesh.Trimesh, ground_z: float) -> bool:
-    """Whether the near-ground rule applies: the building is no taller than it is wide.
-    Measured (README): on the five low buildings of the quality suite it makes 0.3-2.1 points
-    more of all points < 5 cm at the same completeness; on a tower the roof views it turns
-    (34-37 m up, by 4-15 deg on the example tower) are joined to the rest of the network through
-    the far ground, and 6 of its 49 images stop registering."""
-    height = float(mesh.bounds[1, 2]) - ground_z
-    return height <= float(max(mesh.extents[:2]))
-
-
-def _near_ground(
-    c: cand.Candidates, k: np.ndarray, camera: Camera, ground_z: float, far_ground_m: float
-) -> cand.Candidates:
-    """`c` with the selected candidates `k` pitched down so that their image's top edge meets
-    the ground within `far_ground_m` (`orientation.pitch_for_near_ground`); yaw and position
-    unchanged."""
-    pitch = c.pitch_rad.copy()
-    pitch[k] = pitch_for_near_ground(
-        c.pitch_rad[k],
-        c.positions[k, 2] - ground_z,
-        math.atan2(camera.cy_px, camera.fy_px),
-        far_ground_m,
-        math.radians(max(camera.gimbal_pitch_min_deg, NEAR_GROUND_MIN_PITCH_DEG)),
-    )
-    R = c.R_world_from_cam.copy()
-    R[k] = R_world_from_cam_from_yaw_pitch(c.yaw_rad[k], pitch[k])
-    return dataclasses.replace(c, pitch_rad=pitch, R_world_from_cam=R)
-
-
 def _finish(
     mesh: trimesh.Trimesh,
     caster: RayCaster,
@@ -556,10 +528,16 @@ def _finish(
     (`params.fill_views`) and for them (none when they alone would fill it). Returns the
     viewpoints and their summary figures."""
     ground_z = float(params.ground_z_m)  # type: ignore[arg-type]
-    pitch_before = c.pitch_rad[k]
-    if params.far_ground_m is not None and _turns_near_ground(mesh, ground_z):
-        c = _near_ground(c, k, camera, ground_z, params.far_ground_m)
+    pitch_before, pos_before = c.pitch_rad[k], c.positions[k]
+    if not ground.is_tall(mesh, ground_z):
+        if params.far_ground_m is not None:
+            c = ground.near_ground(c, k, camera, ground_z, params.far_ground_m)
+    elif params.near_roof is not None:
+        c = ground.near_roof(
+            c, k, mesh, camera, caster, ground_z, params.margin_m, params.near_roof
+        )
     n_turned = int(np.count_nonzero(c.pitch_rad[k] != pitch_before))
+    n_closer = int(np.count_nonzero(np.any(c.positions[k] != pos_before, axis=1)))
     k_all = k
     if params.views is not None:  # room for the track fill
         k = k[: params.views - params.fill_views]
@@ -592,6 +570,7 @@ def _finish(
     return vps, {
         **fill_summary,
         "pitched_down_for_near_ground": n_turned,
+        "moved_closer_for_near_roof": n_closer,
         "match_graph_parts": joined.parts_before,
         "joining_views": n_join,
         "match_graph_parts_joined": joined.parts_after,

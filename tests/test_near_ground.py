@@ -14,8 +14,9 @@ from scenes import box_building, small_building
 from pnd_fly.errors import InputError
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import load_camera
+from pnd_fly.planner.ground import NEAR_GROUND_MIN_PITCH_DEG
 from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch, pitch_for_near_ground
-from pnd_fly.planner.pipeline import NEAR_GROUND_MIN_PITCH_DEG, PlanParams, plan_viewpoints
+from pnd_fly.planner.pipeline import PlanParams, plan_viewpoints
 
 HALF = math.radians(29.4)
 

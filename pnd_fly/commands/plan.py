@@ -205,6 +205,15 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         "of a model; default %(default)s; 0: off)",
     )
     parser.add_argument(
+        "--near-roof",
+        type=float,
+        default=d.near_roof,
+        metavar="F",
+        help="on a building taller than it is wide, move the views looking down at it with the "
+        "ground more than twice as far to F of their distance (the roof fills the image, less "
+        "far ground; default %(default)s; 1: off)",
+    )
+    parser.add_argument(
         "--fill-views",
         type=int,
         default=d.fill_views,
@@ -247,6 +256,7 @@ def params_from_args(args: argparse.Namespace) -> PlanParams:
         min_views=args.min_views,
         skeleton_overlap=None if args.no_skeleton else args.skeleton,
         far_ground_m=None if args.far_ground == 0 else args.far_ground,
+        near_roof=None if args.near_roof == 1 else args.near_roof,
         join_parts=not args.no_join,
         fill_views=args.fill_views,
     )
