@@ -66,7 +66,9 @@ def near_ground(
     return dataclasses.replace(c, pitch_rad=pitch, R_world_from_cam=R)
 
 
-def _nearest_depth(c: cand.Candidates, k: np.ndarray, camera: Camera, caster: RayCaster):
+def _nearest_depth(
+    c: cand.Candidates, k: np.ndarray, camera: Camera, caster: RayCaster
+) -> np.ndarray:
     """(len(k),) depth (m, along the optical axis) of the nearest surface each of the views `k`
     sees through a 7 x 5 grid of its pixels (inf: none)."""
     u = (np.linspace(0.0, 1.0, 7) * camera.width_px - camera.cx_px) / camera.fx_px
@@ -97,12 +99,12 @@ def near_roof(
     unchanged."""
     axis = c.R_world_from_cam[k, :, 2]
     down = -axis[:, 2] > math.sin(math.radians(NEAR_ROOF_DOWN_DEG))
-    k_down = k[down]
+    k_down, axis = k[down], axis[down]
     depth = _nearest_depth(c, k_down, camera, caster)
-    to_ground = (c.positions[k_down, 2] - ground_z) / -axis[down, 2]  # along the axis
+    to_ground = (c.positions[k_down, 2] - ground_z) / -axis[:, 2]  # along the axis
     move = np.isfinite(depth) & (to_ground > NEAR_ROOF_GROUND_RATIO * depth)
     k_move, step = k_down[move], (1.0 - fraction) * depth[move]
-    moved = c.positions[k_move] + axis[down][move] * step[:, None]
+    moved = c.positions[k_move] + axis[move] * step[:, None]
     clear = np.ones(len(moved), dtype=bool)
     if len(moved):
         clear = trimesh.proximity.closest_point(mesh, moved)[1] >= margin_m

@@ -494,7 +494,7 @@ def join(
     if len(groups) == 1:
         return join_building(mesh, caster, camera, positions, R_world_from_cam, ground_z_m, orbit)
     of = building_of_views(mesh, caster, groups, positions, R_world_from_cam, distance_m)
-    work = [(jobs.submesh(mesh, f), of == g) for g, f in enumerate(groups) if (of == g).any()]
+    work = [(jobs.submesh(mesh, f), mine) for g, f in enumerate(groups) if (mine := of == g).any()]
 
     def one(job: tuple[trimesh.Trimesh, np.ndarray]) -> Joined:
         pose = (positions[job[1]], R_world_from_cam[job[1]])
@@ -562,8 +562,8 @@ def join_building(
     alone = int(registered(found, shares, np.ones(n, dtype=bool), image_px).registered.sum())
     if n_before <= 1 and alone == n:
         return Joined.none(n_before, alone)
-    taken = (positions, R_world_from_cam)  # the pool's views that repeat none of the plan's
-    pool_pos, pool_R = new_poses(orbit_pool(mesh, camera, orbit, scene), taken)
+    orbit_views = orbit_pool(mesh, camera, orbit, scene)
+    pool_pos, pool_R = new_poses(orbit_views, (positions, R_world_from_cam))  # none of the plan's
     if len(pool_pos) == 0:  # no orbit around this mesh (a flat footprint): as is
         return Joined.none(n_before, alone)
     pool = surface_pairs(caster, surface, pool_pos, pool_R, camera, distance_m)

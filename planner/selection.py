@@ -335,7 +335,7 @@ def monte_carlo_threshold(
             if len(extra):
                 c = count[extra]
                 second = (first[extra] + 1 + rng.integers(0, c - 1)) % c
-            list(pool.map(add_chunk, range(len(tri_lo)), [first] * n_chunks, [second] * n_chunks))
+            list(pool.map(add_chunk, range(n_chunks), [first] * n_chunks, [second] * n_chunks))
     return total / trials
 
 
