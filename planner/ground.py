@@ -47,6 +47,26 @@ def is_tall(mesh: trimesh.Trimesh, ground_z: float) -> bool:
     return height > float(max(mesh.extents[:2]))
 
 
+def without_roof_views(c: cand.Candidates, mesh: trimesh.Trimesh) -> cand.Candidates:
+    """`c` without the candidates above `mesh`'s top looking down more than
+    `NEAR_ROOF_DOWN_DEG` (with the roof rim, which sees the roof from its edge). Measured on
+    the example tower with the rim (SfM): the greedy choice added two such views 9 m over the
+    roof, which saw the ground 30 m below across a 2 m baseline; without them 59 images, all
+    points < 5 cm 95.52 -> 96.77 %, completeness @0.25 m 98.99 -> 98.89 %."""
+    keep = ~(
+        (c.positions[:, 2] > mesh.bounds[1, 2]) & (c.pitch_rad < -math.radians(NEAR_ROOF_DOWN_DEG))
+    )
+    return dataclasses.replace(
+        c,
+        positions=c.positions[keep],
+        R_world_from_cam=c.R_world_from_cam[keep],
+        yaw_rad=c.yaw_rad[keep],
+        pitch_rad=c.pitch_rad[keep],
+        triangle=c.triangle[keep],
+        distance_m=c.distance_m[keep],
+    )
+
+
 def near_ground(
     c: cand.Candidates, k: np.ndarray, camera: Camera, ground_z: float, far_ground_m: float
 ) -> cand.Candidates:

@@ -50,7 +50,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from pnd_fly.errors import InputError, PlanningError
 from pnd_fly.planner import jobs, visibility
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.orbit import plan_orbit_layout
+from pnd_fly.planner.orbit import pool_layout
 from pnd_fly.planner.orientation import new_poses
 from pnd_fly.planner.raycast import RayCaster
 
@@ -478,7 +478,7 @@ def join(
     positions: np.ndarray,
     R_world_from_cam: np.ndarray,
     ground_z_m: float,
-    orbit: tuple[float, float, float, float],
+    orbit: tuple[float, float, float, float, bool],
     buildings: list[np.ndarray] | None = None,
 ) -> Joined:
     """The orbit views that join the predicted match graph of the plan's views at `positions`
@@ -487,7 +487,7 @@ def join(
     face indices; None: `jobs.independent_groups` at that distance), each view belongs to the
     building it looks at (`building_of_views`), and each building's views are joined with the
     orbit of that building alone (`join_building`; `orbit` = (gsd, margin, min height, front
-    overlap)), clear of the margin of the others. Parts are counted per building and summed
+    overlap, rim)), clear of the margin of the others. Parts are counted per building and summed
     (as independent jobs are). `caster`: the whole `mesh` (occlusion)."""
     distance_m = camera.distance_for_gsd(orbit[0])
     groups = jobs.independent_groups(mesh, distance_m) if buildings is None else buildings
@@ -541,11 +541,11 @@ def join_building(
     positions: np.ndarray,
     R_world_from_cam: np.ndarray,
     ground_z_m: float,
-    orbit: tuple[float, float, float, float],
+    orbit: tuple[float, float, float, float, bool],
     scene: trimesh.Trimesh | None = None,
 ) -> Joined:
-    """The views of the orbit of `mesh` (`planner.orbit.plan_orbit_layout` at `orbit` = (gsd,
-    margin, min height, front overlap); built only when the predicted match graph of the views
+    """The views of the orbit of `mesh` (`orbit_pool` at `orbit` = (gsd, margin, min height,
+    front overlap, rim); built only when the predicted match graph of the views
     at `positions` (n, 3), `R_world_from_cam` on the surface of `mesh` has several parts or the
     simulated registration leaves some of them out) that join them: first `bridge`, then
     `reinforce`. `scene`: the whole scene when `mesh` is one building of it (`orbit_pool`)."""
@@ -582,32 +582,30 @@ def join_building(
 def orbit_pool(
     mesh: trimesh.Trimesh,
     camera: Camera,
-    orbit: tuple[float, float, float, float],
+    orbit: tuple[float, float, float, float, bool],
     scene: trimesh.Trimesh | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (a, 3) and R_world_from_cam (a, 3, 3) of the orbit of `mesh`
-    (`plan_orbit_layout` at `orbit` = (gsd, margin, min height, front overlap); none when no
+    (`pool_layout` at `orbit` = (gsd, margin, min height, front overlap, rim); none when no
     orbit fits it, a flat footprint). With `scene` (the whole scene, `mesh` one building of it)
     the views within the margin of its surface are left out: the building's own orbit keeps the
     margin by construction, and one of a building at least ~7/8 of the viewing distance from
     the others enters their footprints by less than the margin (so none is inside another)."""
-    gsd_m, margin_m, min_height_m, overlap = orbit
     try:
-        layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
+        pos, R = pool_layout(mesh, camera, *orbit)
     except (InputError, PlanningError):
         return np.zeros((0, 3)), np.zeros((0, 3, 3))
-    pos, R = layout.positions_local_m, layout.R_world_from_cam
     if scene is None:
         return pos, R
     with _SCENE_LOCK:  # `join`'s threads share the scene (its lazily built trees)
-        clear = trimesh.proximity.closest_point(scene, pos)[1] >= margin_m
+        clear = trimesh.proximity.closest_point(scene, pos)[1] >= orbit[1]
     return pos[clear], R[clear]
 
 
 def orbit_pools(
     mesh: trimesh.Trimesh,
     camera: Camera,
-    orbit: tuple[float, float, float, float],
+    orbit: tuple[float, float, float, float, bool],
     buildings: list[np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (a, 3) and R_world_from_cam (a, 3, 3) of each building's orbit (`buildings`:

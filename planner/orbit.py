@@ -44,6 +44,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from pnd_fly.errors import InputError, PlanningError
 from pnd_fly.planner.camera import Camera
+from pnd_fly.planner.ground import is_tall
 from pnd_fly.planner.orientation import R_world_from_cam_from_yaw_pitch
 
 
@@ -244,6 +245,63 @@ def plan_orbit_layout(
         front_overlap=overlap,
         side_overlap=side,
     )
+
+
+# roof rim (departure, README "Roof rim"): a tall building's roof seen from just outside its edge
+RIM_OUT_M = 1.0  # stations this far outside the footprint hull
+RIM_ABOVE_M = 1.5  # ... and the margin plus this above the building's top
+RIM_SPACING_M = 3.0  # along the hull (a corner's quarter turn counts as one spacing)
+RIM_PITCH_DEG = -62.0  # looking in and down: the far edge's inner faces near the image's top
+
+
+def rim_layout(
+    mesh: trimesh.Trimesh, camera: Camera, margin_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The roof rim of `mesh`: positions (k, 3) and R_world_from_cam (k, 3, 3) of stations on
+    its footprint hull offset by `RIM_OUT_M`, `margin_m + RIM_ABOVE_M` above its top (so at
+    least that far from it), every `RIM_SPACING_M`, each looking inwards (across the hull edge
+    or, at a corner, along its bisector) at `RIM_PITCH_DEG` (within the gimbal's limits).
+
+    Measured on the example tower (SfM, 57 images): its 2 x 2 roof grid 19.5 m over the roof
+    and a top ring 20 m out see the inner faces of the parapet from 28 m, across the ground
+    40-60 m away (a third of the ground points seen only from the top ring off by > 5 cm); 16
+    rim stations see them from 10-12 m with the roof well filling the image: completeness @0.25
+    m 97.34 -> 98.92 %, points < 5 cm 94.18 -> 96.52 % (README)."""
+    vertices = np.asarray(mesh.vertices, dtype=float)
+    try:
+        hull = ConvexHull(vertices[:, :2])
+    except QhullError:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3))
+    xy, yaw = _ring(vertices[hull.vertices, :2], RIM_OUT_M, RIM_SPACING_M, math.pi / 2.0)
+    z = float(vertices[:, 2].max()) + margin_m + RIM_ABOVE_M
+    pitch = np.clip(
+        math.radians(RIM_PITCH_DEG),
+        math.radians(camera.gimbal_pitch_min_deg),
+        math.radians(camera.gimbal_pitch_max_deg),
+    )
+    positions = np.column_stack([xy, np.full(len(xy), z)])
+    return positions, R_world_from_cam_from_yaw_pitch(yaw, np.full(len(xy), pitch))
+
+
+def pool_layout(
+    mesh: trimesh.Trimesh,
+    camera: Camera,
+    gsd_m: float,
+    margin_m: float,
+    min_height_m: float,
+    overlap: float,
+    rim: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The orbit of `mesh` as the planner takes its views (positions (k, 3), R_world_from_cam
+    (k, 3, 3)): `plan_orbit_layout`'s, and with `rim`, on a building taller than it is wide
+    (`ground.is_tall`), its top ring and roof grid replaced by its roof rim (`rim_layout`)."""
+    layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
+    pos, R = layout.positions_local_m, layout.R_world_from_cam
+    if not rim or not is_tall(mesh, float(mesh.bounds[0, 2])):
+        return pos, R
+    keep = (layout.ring >= 0) & (layout.ring < layout.ring.max())
+    rim_pos, rim_R = rim_layout(mesh, camera, margin_m)
+    return np.concatenate([pos[keep], rim_pos]), np.concatenate([R[keep], rim_R])
 
 
 def plan_orbit(

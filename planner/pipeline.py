@@ -104,10 +104,14 @@ class PlanParams:
     # track fill (departure, README): up to this many views of a dense orbit where the selected
     # views' predicted feature tracks are short (`planner.tracks`); with `views`, within it
     fill_views: int = 0
+    # roof rim (quality option, README): on a building taller than it is wide, the orbits' top
+    # ring and roof grid (skeleton, joining and fill views) give way to its roof rim
+    # (`orbit.rim_layout`)
+    roof_rim: bool = False
 
-    def orbit(self, overlap: float) -> tuple[float, float, float, float]:
-        """(gsd, margin, min height, front overlap) of the building's orbit at `overlap`."""
-        return (self.gsd_m, self.margin_m, self.min_height_m, overlap)
+    def orbit(self, overlap: float) -> tuple[float, float, float, float, bool]:
+        """(gsd, margin, min height, front overlap, rim) of the building's orbit at `overlap`."""
+        return (self.gsd_m, self.margin_m, self.min_height_m, overlap, self.roof_rim)
 
     def validate(self) -> None:
         checks = [
@@ -468,7 +472,11 @@ def _with_skeleton(
 ) -> tuple[cand.Candidates, int]:
     """The candidates followed by the seeded selection's skeleton (the orbit at
     `params.skeleton_overlap` of each building, `buildings` (face indices of `mesh`), clear of
-    the others' margin; after any thinning to fit, so it is never thinned), and its size."""
+    the others' margin; after any thinning to fit, so it is never thinned), and its size; with
+    the roof rim on a tall building, less the roof views it replaces."""
+    ground_z = float(params.ground_z_m)  # type: ignore[arg-type]
+    if params.roof_rim and ground.is_tall(mesh, ground_z):  # the rim sees the roof
+        c = ground.without_roof_views(c, mesh)
     if params.skeleton_overlap is None:
         return c, 0
     with timer.stage("candidates"):

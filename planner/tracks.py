@@ -161,13 +161,13 @@ def fill_network(
     caster: RayCaster,
     camera: Camera,
     views: tuple[np.ndarray, np.ndarray],
-    orbit: tuple[float, float, float, float],
+    orbit: tuple[float, float, float, float, bool],
     buildings: list[np.ndarray],
     n: int,
 ) -> tuple[tuple[np.ndarray, np.ndarray], dict[str, float]]:
     """The views (positions, R_world_from_cam) `fill` adds to `views` from the orbits of the
     `buildings` (`matchgraph.orbit_pools` at `orbit` = (gsd, margin, min height, front
-    overlap)), and its summary figures."""
+    overlap, rim)), and its summary figures."""
     pool = new_poses(matchgraph.orbit_pools(mesh, camera, orbit, buildings), views)
     d = camera.distance_for_gsd(orbit[0])
     got = fill(mesh, caster, camera, views, pool, d, n)

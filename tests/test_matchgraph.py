@@ -171,12 +171,12 @@ def test_join_leaves_the_plan_as_is_when_no_orbit_fits_the_mesh():
     wall = trimesh.Trimesh([[-5, 0, 0], [5, 0, 0], [5, 0, 8], [-5, 0, 8]], [[0, 1, 2], [0, 2, 3]])
     wall = trimesh.util.concatenate([wall, trimesh.Trimesh(wall.vertices, wall.faces[:, ::-1])])
     pos, R = _views([90.0, -90.0], 20.0, 4.0)
-    joined = mg.join(wall, RayCaster(wall), CAM, pos, R, 0.0, (0.008, 3.0, 2.0, 0.7))
+    joined = mg.join(wall, RayCaster(wall), CAM, pos, R, 0.0, (0.008, 3.0, 2.0, 0.7, False))
     assert joined.parts_before == joined.parts_after == 2
     assert len(joined.positions_local_m) == 0
 
 
-ORBIT = (0.008, 3.0, 2.0, 0.7)  # gsd, margin, min height, front overlap
+ORBIT = (0.008, 3.0, 2.0, 0.7, False)  # gsd, margin, min height, front overlap, rim
 
 
 def test_join_is_per_building_each_with_its_own_orbit_clear_of_the_others():

@@ -63,7 +63,7 @@ def test_fill_adds_orbit_views_that_lengthen_the_tracks_within_the_view_cap():
     n_selected = len(vps) - s1["joining_views"] - s1["track_fill_views"]
     filled = vps[n_selected : n_selected + s1["track_fill_views"]]
     assert all(v.triangle == -1 for v in filled)  # orbit views, not candidates
-    pool, _ = mg.orbit_pool(tower, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP))
+    pool, _ = mg.orbit_pool(tower, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP, False))
     at = np.array([v.position_local_m for v in filled])
     assert np.abs(pool[None, :, :] - at[:, None, :]).max(axis=2).min(axis=1).max() < 1e-9
     kept = [v.position_local_m for v in vps[:n_selected]]
@@ -88,7 +88,7 @@ def test_cli_fill_views_is_off_by_default():
 
 def test_fill_adds_nothing_where_every_triangle_is_tracked():
     box = box_building((8, 8, 6))  # its orbit tracks all of it
-    pool = mg.orbit_pool(box, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP))
+    pool = mg.orbit_pool(box, CAM, (0.012, 3.0, 2.0, tracks.POOL_OVERLAP, False))
     got = tracks.fill(box, RayCaster(box), CAM, pool, pool, CAM.distance_for_gsd(0.012), 5)
     assert got.added.size == 0 and got.tracked_before == got.tracked_after == 1.0
 

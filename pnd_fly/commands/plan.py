@@ -195,6 +195,25 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="no seeded selection: the paper's greedy choice alone (default: seeded)",
     )
+    _add_ground_arguments(parser, d)
+    parser.add_argument(
+        "--fill-views",
+        type=int,
+        default=d.fill_views,
+        metavar="N",
+        help="track fill: up to N views of a dense orbit where the predicted feature tracks "
+        "are short (parapets, recesses seen only obliquely; within --views; default off)",
+    )
+    parser.add_argument(
+        "--no-join",
+        action="store_true",
+        help="do not add the orbit views that join the parts of the plan's predicted match "
+        "graph (images SIFT would not match across; default: join them)",
+    )
+
+
+def _add_ground_arguments(parser: argparse.ArgumentParser, d: PlanParams) -> None:
+    """The departures about the ground behind the building and the roof (README)."""
     parser.add_argument(
         "--far-ground",
         type=float,
@@ -214,18 +233,11 @@ def _add_quality_arguments(parser: argparse.ArgumentParser) -> None:
         "far ground; default %(default)s; 1: off)",
     )
     parser.add_argument(
-        "--fill-views",
-        type=int,
-        default=d.fill_views,
-        metavar="N",
-        help="track fill: up to N views of a dense orbit where the predicted feature tracks "
-        "are short (parapets, recesses seen only obliquely; within --views; default off)",
-    )
-    parser.add_argument(
-        "--no-join",
+        "--rim",
         action="store_true",
-        help="do not add the orbit views that join the parts of the plan's predicted match "
-        "graph (images SIFT would not match across; default: join them)",
+        help="roof rim: on a building taller than it is wide, replace the orbit's top ring and "
+        "roof grid by stations just outside the roof's edge looking in and down (parapets, "
+        "roof wells; default off)",
     )
 
 
@@ -259,6 +271,7 @@ def params_from_args(args: argparse.Namespace) -> PlanParams:
         near_roof=None if args.near_roof == 1 else args.near_roof,
         join_parts=not args.no_join,
         fill_views=args.fill_views,
+        roof_rim=args.rim,
     )
     if args.oblique:
         params = replace(params, oblique_deg=(15.0, 30.0), max_pitch_deg=0.0)
