@@ -47,15 +47,14 @@ def is_tall(mesh: trimesh.Trimesh, ground_z: float) -> bool:
     return height > float(max(mesh.extents[:2]))
 
 
-def without_roof_views(c: cand.Candidates, mesh: trimesh.Trimesh) -> cand.Candidates:
-    """`c` without the candidates above `mesh`'s top looking down more than
-    `NEAR_ROOF_DOWN_DEG` (with the roof rim, which sees the roof from its edge). Measured on
-    the example tower with the rim (SfM): the greedy choice added two such views 9 m over the
-    roof, which saw the ground 30 m below across a 2 m baseline; without them 59 images, all
-    points < 5 cm 95.52 -> 96.77 %, completeness @0.25 m 98.99 -> 98.89 %."""
-    keep = ~(
-        (c.positions[:, 2] > mesh.bounds[1, 2]) & (c.pitch_rad < -math.radians(NEAR_ROOF_DOWN_DEG))
-    )
+def without_roof_views(c: cand.Candidates, top_m: float) -> cand.Candidates:
+    """`c` without the candidates higher than `top_m` (the roof rim's height: the rim sees the
+    roof from its edge). Measured on the example tower with the rim (SfM): the greedy choice
+    added views 5-13 m over the rim, which saw the ground 30 m below across 2-3 m baselines;
+    with the two looking down > 60 deg dropped, all points < 5 cm 95.52 -> 96.77 % (59 images,
+    completeness @0.25 m 98.99 -> 98.89 %); the next one it took, 9 m over the rim's corner at
+    58 deg, held 280 of the 954 points > 5 cm of the model it was in."""
+    keep = c.positions[:, 2] <= top_m
     return dataclasses.replace(
         c,
         positions=c.positions[keep],

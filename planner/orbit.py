@@ -254,6 +254,11 @@ RIM_SPACING_M = 3.0  # along the hull (a corner's quarter turn counts as one spa
 RIM_PITCH_DEG = -62.0  # looking in and down: the far edge's inner faces near the image's top
 
 
+def rim_height_m(mesh: trimesh.Trimesh, margin_m: float) -> float:
+    """The roof rim's height (local z, m): `margin_m + RIM_ABOVE_M` above `mesh`'s top."""
+    return float(mesh.bounds[1, 2]) + margin_m + RIM_ABOVE_M
+
+
 def rim_layout(
     mesh: trimesh.Trimesh, camera: Camera, margin_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +278,7 @@ def rim_layout(
     except QhullError:
         return np.zeros((0, 3)), np.zeros((0, 3, 3))
     xy, yaw = _ring(vertices[hull.vertices, :2], RIM_OUT_M, RIM_SPACING_M, math.pi / 2.0)
-    z = float(vertices[:, 2].max()) + margin_m + RIM_ABOVE_M
+    z = rim_height_m(mesh, margin_m)
     pitch = np.clip(
         math.radians(RIM_PITCH_DEG),
         math.radians(camera.gimbal_pitch_min_deg),

@@ -68,10 +68,12 @@ def test_plan_of_a_tower_takes_its_roof_from_the_rim_with_the_option():
     m, _ = meshmod.validate_mesh(box_building((10, 10, 40)))
     base = PlanParams(gsd_m=0.012)
     rim_pos, _ = orbit.rim_layout(m, CAM, base.margin_m)
-    vps, _ = plan_viewpoints(m, CAM, replace(base, roof_rim=True))
+    vps, summary = plan_viewpoints(m, CAM, replace(base, roof_rim=True))
     p = np.array([v.position_local_m for v in vps])
     taken = np.linalg.norm(p[:, None] - rim_pos[None], axis=2).min(axis=0) < 1e-6
-    assert taken.all()  # the skeleton: every rim station is flown
+    assert taken.all()  # the skeleton: every rim station is flown, where it was placed
+    assert summary["moved_closer_for_near_roof"] == 0
+    assert p[:, 2].max() <= orbit.rim_height_m(m, base.margin_m) + 1e-9  # nothing over it
     off, _ = plan_viewpoints(m, CAM, base)  # the default: its top ring and roof grid
     q = np.array([v.position_local_m for v in off])
     assert np.linalg.norm(q[:, None] - rim_pos[None], axis=2).min() > 0.5
