@@ -69,6 +69,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "fill-16-views-62": {"fill_views": 16, "views": 62},
     "fill-20-views-62": {"fill_views": 20, "views": 62},
     "oblique-fill-11-views-62": {"oblique_deg": (20.0, 40.0, 60.0), "fill_views": 11, "views": 62},
+    # roof rim (orbit.rim_layout): a tall building's roof from just outside its edge
+    "rim": {"roof_rim": True},
+    "rim-target-1-views-62": {"roof_rim": True, "target": 1.0, "views": 62},
     "seeded-paper": {"skeleton_overlap": 0.1, "min_views": 0},
     "seeded-paper-target-0.99": {"skeleton_overlap": 0.1, "min_views": 0, "target": 0.99},
     "paper-max-angle-60": {"max_angle_deg": 60.0, "min_views": 0, "skeleton_overlap": None},

@@ -267,11 +267,12 @@ def rim_layout(
     least that far from it), every `RIM_SPACING_M`, each looking inwards (across the hull edge
     or, at a corner, along its bisector) at `RIM_PITCH_DEG` (within the gimbal's limits).
 
-    Measured on the example tower (SfM, 57 images): its 2 x 2 roof grid 19.5 m over the roof
-    and a top ring 20 m out see the inner faces of the parapet from 28 m, across the ground
-    40-60 m away (a third of the ground points seen only from the top ring off by > 5 cm); 16
-    rim stations see them from 10-12 m with the roof well filling the image: completeness @0.25
-    m 97.34 -> 98.92 %, points < 5 cm 94.18 -> 96.52 % (README)."""
+    Measured on the example tower (SfM): its 2 x 2 roof grid 19.5 m over the roof and a top
+    ring 20 m out see the inner faces of the parapet from 28 m, across the ground 30-60 m away
+    (a third of the ground points seen only from the top ring off by > 5 cm); the rim sees
+    them from 10-12 m with the roof well filling the image. `--rim --target 1 --views 62`, 62
+    images: completeness @0.25 m 99.06 %, points < 5 cm 97.40 % (the 89-image orbit 98.68 /
+    93.13 %, the plan without the rim 95.33 / 96.76 %; README, "Roof rim")."""
     vertices = np.asarray(mesh.vertices, dtype=float)
     try:
         hull = ConvexHull(vertices[:, :2])
