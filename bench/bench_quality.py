@@ -255,7 +255,8 @@ def write_markdown(work: Path, path: Path, args) -> None:
         "On buildings taller than they are wide the default plan flies its roof views closer "
         "(near roof, README): on `tall` the rows but the plan and "
         "`no-skeleton-match-angle-30-views-62` were measured before it (on the tower it moves "
-        "one view).",
+        "one view). `rim` rows: the roof rim (`--rim`, README, Quality options), a tall "
+        "building's roof seen from stations just outside its edge.",
         "",
     ]
     for f in sorted(work.glob("*.json")):

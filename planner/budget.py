@@ -171,16 +171,7 @@ def thinned(c: cand.Candidates, spacing_m: float, distance_m: float) -> cand.Can
     where[c.triangle] = np.arange(len(c))
     idx = where[kept]  # ascending: the order of `c` is kept
     t = c.distance_m[idx]
-    return dataclasses.replace(
-        c,
-        positions=c.positions[idx],
-        R_world_from_cam=c.R_world_from_cam[idx],
-        yaw_rad=c.yaw_rad[idx],
-        pitch_rad=c.pitch_rad[idx],
-        triangle=c.triangle[idx],
-        distance_m=t,
-        n_moved=int(np.sum(np.abs(t - distance_m) > 1e-9)),
-    )
+    return dataclasses.replace(c.take(idx), n_moved=int(np.sum(np.abs(t - distance_m) > 1e-9)))
 
 
 @dataclass(frozen=True)

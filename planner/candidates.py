@@ -16,7 +16,7 @@ conservative: no feasible candidate is ever inside the margin.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -51,6 +51,18 @@ class Candidates:
 
     def __len__(self) -> int:
         return len(self.positions)
+
+    def take(self, idx: np.ndarray) -> Candidates:
+        """The candidates at `idx` (indices or a boolean mask), in that order; counts kept."""
+        return replace(
+            self,
+            positions=self.positions[idx],
+            R_world_from_cam=self.R_world_from_cam[idx],
+            yaw_rad=self.yaw_rad[idx],
+            pitch_rad=self.pitch_rad[idx],
+            triangle=self.triangle[idx],
+            distance_m=self.distance_m[idx],
+        )
 
 
 def smoothed_normals(sub: trimesh.Trimesh, radius_m: float) -> np.ndarray:

@@ -54,16 +54,7 @@ def without_roof_views(c: cand.Candidates, top_m: float) -> cand.Candidates:
     with the two looking down > 60 deg dropped, all points < 5 cm 95.52 -> 96.77 % (59 images,
     completeness @0.25 m 98.99 -> 98.89 %); the next one it took, 9 m over the rim's corner at
     58 deg, held 280 of the 954 points > 5 cm of the model it was in."""
-    keep = c.positions[:, 2] <= top_m
-    return dataclasses.replace(
-        c,
-        positions=c.positions[keep],
-        R_world_from_cam=c.R_world_from_cam[keep],
-        yaw_rad=c.yaw_rad[keep],
-        pitch_rad=c.pitch_rad[keep],
-        triangle=c.triangle[keep],
-        distance_m=c.distance_m[keep],
-    )
+    return c.take(c.positions[:, 2] <= top_m)
 
 
 def near_ground(

@@ -247,7 +247,7 @@ def plan_orbit_layout(
     )
 
 
-# roof rim (departure, README "Roof rim"): a tall building's roof seen from just outside its edge
+# roof rim (quality option `--rim`, README "Roof rim"): a tall roof seen from just outside its edge
 RIM_OUT_M = 1.0  # stations this far outside the footprint hull
 RIM_ABOVE_M = 1.5  # ... and the margin plus this above the building's top
 RIM_SPACING_M = 3.0  # along the hull (a corner's quarter turn counts as one spacing)
