@@ -259,6 +259,12 @@ def rim_height_m(mesh: trimesh.Trimesh, margin_m: float) -> float:
     return float(mesh.bounds[1, 2]) + margin_m + RIM_ABOVE_M
 
 
+def uses_rim(mesh: trimesh.Trimesh, rim: bool) -> bool:
+    """Whether the planner takes `mesh`'s roof from its rim: `rim` asked for and the building
+    taller than it is wide above its lowest point (where its orbit stands: `ground.is_tall`)."""
+    return rim and is_tall(mesh, float(mesh.bounds[0, 2]))
+
+
 def rim_layout(
     mesh: trimesh.Trimesh, camera: Camera, margin_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -299,11 +305,11 @@ def pool_layout(
     rim: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The orbit of `mesh` as the planner takes its views (positions (k, 3), R_world_from_cam
-    (k, 3, 3)): `plan_orbit_layout`'s, and with `rim`, on a building taller than it is wide
-    (`ground.is_tall`), its top ring and roof grid replaced by its roof rim (`rim_layout`)."""
+    (k, 3, 3)): `plan_orbit_layout`'s, and where `uses_rim`, its top ring and roof grid
+    replaced by its roof rim (`rim_layout`)."""
     layout = plan_orbit_layout(mesh, camera, gsd_m, margin_m, min_height_m, overlap)
     pos, R = layout.positions_local_m, layout.R_world_from_cam
-    if not rim or not is_tall(mesh, float(mesh.bounds[0, 2])):
+    if not uses_rim(mesh, rim):
         return pos, R
     keep = (layout.ring >= 0) & (layout.ring < layout.ring.max())
     rim_pos, rim_R = rim_layout(mesh, camera, margin_m)

@@ -37,7 +37,7 @@ from pnd_fly.planner import (
 from pnd_fly.planner import candidates as cand
 from pnd_fly.planner import mesh as meshmod
 from pnd_fly.planner.camera import Camera
-from pnd_fly.planner.orbit import plan_orbit_layout, rim_height_m
+from pnd_fly.planner.orbit import plan_orbit_layout, rim_height_m, uses_rim
 from pnd_fly.planner.raycast import RayCaster
 from pnd_fly.planner.tracks import POOL_OVERLAP, fill_network
 from pnd_fly.planner.viewpoints import Viewpoint, viewpoints_from_poses
@@ -474,8 +474,7 @@ def _with_skeleton(
     `params.skeleton_overlap` of each building, `buildings` (face indices of `mesh`), clear of
     the others' margin; after any thinning to fit, so it is never thinned), and its size; with
     the roof rim on a tall building, less the roof views it replaces."""
-    ground_z = float(params.ground_z_m)  # type: ignore[arg-type]
-    if params.roof_rim and ground.is_tall(mesh, ground_z):  # the rim sees the roof
+    if uses_rim(mesh, params.roof_rim):  # the rim sees the roof
         c = ground.without_roof_views(c, rim_height_m(mesh, params.margin_m))
     if params.skeleton_overlap is None:
         return c, 0
@@ -540,7 +539,7 @@ def _finish(
     if not ground.is_tall(mesh, ground_z):
         if params.far_ground_m is not None:
             c = ground.near_ground(c, k, camera, ground_z, params.far_ground_m)
-    elif params.near_roof is not None and not params.roof_rim:  # the rim's views stay put
+    elif params.near_roof is not None and not uses_rim(mesh, params.roof_rim):  # rim stays
         c = ground.near_roof(
             c, k, mesh, camera, caster, ground_z, params.margin_m, params.near_roof
         )
